@@ -18,7 +18,9 @@ at the touchdown point).
   batch (the pool is started and warm before timing; results are counted in the workers
   and not shipped back).
 * ``kernel_nominal_s``: one undispersed :func:`lunarmc.descent.simulate.simulate` call
-  without recording (the kernel alone), for the Python overhead of the adapter.
+  without recording (the kernel alone), for the Python overhead of the adapter;
+  ``stepwise_nominal_s`` the same flight stepped cycle by cycle from Python with a no-op
+  observer (the path of ``lunarmc record --connect``), ``stepwise_over_kernel`` their ratio.
 
 Rendezvous (Mission B, if :mod:`lunarmc.rendezvous.montecarlo` is importable): the same
 config, the adapter's ``run_one`` per run (re-planning of maneuvers 2-4 in every run),
@@ -33,7 +35,8 @@ Usage::
         [--rendezvous-runs N] [--workers W]
 
 Output JSON: ``{"benchmark": "montecarlo", "quick", "descent": {"available", "config",
-"truth_model", "setup_s", "prepare_s", "kernel_nominal_s", "one_core": {"runs", "ok",
+"truth_model", "setup_s", "prepare_s", "kernel_nominal_s", "stepwise_nominal_s",
+"stepwise_over_kernel", "one_core": {"runs", "ok",
 "seconds", "runs_per_second", "ms_per_run"}, "all_cores": {..., "workers", "speedup"},
 "target_runs_per_second_one_core", "meets_target"}, "rendezvous": {"available",
 "reason"?, "perfect": {"one_core", "all_cores"}, "filter": {...}, "one_core" (= perfect),
@@ -157,6 +160,11 @@ def bench_descent(cfg, n_runs: int, workers: int, quick: bool) -> dict:
     _STATE.update(descent_ctx=ctx, descent_mod=dmc)
     _run_items("descent", _items(ctx.sources, 2, 1, "descent/warmup", offset=10**6))       # warm-up
     kern = _common.time_call(lambda: sim.simulate(setup, record=False), repeats=1 if quick else 5)
+    from lunarmc.descent.live import DescentObserver
+
+    obs = DescentObserver()  # no-op: the cost of stepping the kernel from Python (record --connect)
+    sim.simulate(setup, record=False, observer=obs)
+    step = _common.time_call(lambda: sim.simulate(setup, record=False, observer=obs), repeats=1 if quick else 5)
     one = _one_core("descent", items)
     one["runs_per_second_with_sampling"] = one["runs"] / (one["seconds"] + sampling_s)
     allc = _all_cores("descent", items, workers, one["runs_per_second"])
@@ -168,6 +176,7 @@ def bench_descent(cfg, n_runs: int, workers: int, quick: bool) -> dict:
         "terrain": {"coarse_px": list(terr.coarse.shape), "fine_px": list(terr.fine.shape)} if terr else None,
         "setup_s": setup_s, "prepare_s": ctx.prepare_s, "sampling_s": sampling_s,
         "kernel_nominal_s": kern["best_s"], "nominal_status": kern["result"].status,
+        "stepwise_nominal_s": step["best_s"], "stepwise_over_kernel": step["best_s"] / kern["best_s"],
         "one_core": one, "all_cores": allc,
         "target_runs_per_second_one_core": DESCENT_TARGET,
         "meets_target": one["runs_per_second"] >= DESCENT_TARGET,

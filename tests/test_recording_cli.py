@@ -49,40 +49,16 @@ def test_tracking_arcs_follow_visibility():
 
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")  # the --save server writes none
-def test_record_connect_streams_the_descent_while_it_flies(tmp_path):
+def test_record_connect_streams_the_descent_while_it_flies(rerun_server):
     """`lunarmc record --mission descent --connect URL` flies the nominal step by step and streams
     every sample to the viewer (a headless `rerun --save` server stands in for it)."""
-    import os
-    import signal
-    import socket
-    import time
-
     from lunarmc import recording as R
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    out = tmp_path / "live.rrd"
-    srv = subprocess.Popen([R.readback.rerun_cli(), "--port", str(port), "--save", str(out)],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    try:
-        deadline = time.time() + 20
-        while time.time() < deadline:
-            with socket.socket() as c:
-                if c.connect_ex(("127.0.0.1", port)) == 0:
-                    break
-            time.sleep(0.1)
-        rc = main(["record", "--config", str(ROOT / "config" / "reference_problem.yaml"), "--mission", "descent",
-                   "--connect", f"rerun+http://127.0.0.1:{port}/proxy"])
-        assert rc == 0
-        time.sleep(1.0)
-    finally:
-        os.killpg(srv.pid, signal.SIGINT)
-        try:
-            srv.wait(timeout=20)
-        except subprocess.TimeoutExpired:  # pragma: no cover
-            os.killpg(srv.pid, signal.SIGKILL)
-            srv.wait()
+    url, stop = rerun_server
+    rc = main(["record", "--config", str(ROOT / "config" / "reference_problem.yaml"), "--mission", "descent",
+               "--connect", url])
+    assert rc == 0
+    out = stop()
     rec = R.read_rrd(out)
     n = rec.entity("descent/local/lander").n_rows
     assert n > 500  # one sample per guidance step over the whole descent (~850)

@@ -223,6 +223,9 @@ def _record_args(p):
     p.add_argument("--out", metavar="FILE.rrd", help="recording file to write")
     p.add_argument("--connect", nargs="?", const=True, default=None, metavar="URL",
                    help="stream live to a running viewer (default rerun+http://127.0.0.1:9876/proxy)")
+    p.add_argument("--pace", type=float, default=0.0, metavar="X",
+                   help="with --connect: fly at most X mission seconds per wall-clock second (0: as fast as it "
+                        "computes)")
 
 
 @_record_args.register
@@ -232,9 +235,12 @@ def _record(args, cfg):
 
     if args.out is None and args.connect is None:
         raise InputError("record: give --out FILE.rrd, --connect [URL], or both")
+    if args.pace < 0:
+        raise InputError(f"record --pace: expected a factor >= 0, got {args.pace}")
     info = record(cfg, args.mission, run=args.run, scenario=args.scenario, out=args.out, connect=args.connect,
-                  nominal_dir=args.nominal_dir)
-    print(f"recorded {args.mission} ({info['what']}) -> {args.out or info.get('url')}")
+                  nominal_dir=args.nominal_dir, pace=args.pace)
+    status = f", {info['status']}" if info.get("status") else ""
+    print(f"recorded {args.mission} ({info['what']}{status}) -> {', '.join(str(x) for x in (args.out, info.get('url')) if x)}")
 
 
 @command("terrain", help="write the study's two DEMs (2.4 km and 100 m views), hazard maps and sites")

@@ -1705,75 +1705,83 @@ def _record(rec, k, t, tel, y, applied, phase, mdot):
     rec[k, R_SAT] = applied[5]
 
 
-@njit
-def run_descent(t0, x0, fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec,
-                rec_every, ev, info):
-    """Fly the whole closed-loop descent from ``x0`` at ``t0`` (one call, no Python objects).
+# loop state of a descent in flight (float64[N_LS]): what run_descent keeps between steps
+LS_T0 = 0             #: ignition time, TDB s
+LS_T = 1              #: current time, TDB s
+LS_TEL = 2            #: time since ignition, s (full resolution)
+LS_PHASE = 3
+LS_STATUS = 4
+LS_FAIL_PHASE = 5
+LS_KROW = 6           #: trajectory rows written
+LS_NSTEP = 7          #: integration steps taken
+LS_KCYC = 8           #: guidance cycles
+LS_M_PHASE = 9        #: mass at the start of the phase, kg
+LS_T_SUM = 10         #: integral of thrust over the phase, N s
+LS_TMIN = 11
+LS_TMAX = 12
+LS_SAT = 13           #: saturated time in the phase, s
+LS_NPC_MAXRES = 14
+LS_FORCE_REC = 15     #: 1: record the next step whatever rec_every says
+LS_DONE = 16          #: 1 once the descent has ended
+N_LS = 17
 
-    Parameters
-    ----------
-    t0 : float
-        Ignition time, TDB s.
-    x0 : float64[7]
-        Truth state at ignition (MCI m, m/s; kg).
-    fa, work : ForceArrays and its scratch buffer
-        Truth force model (:func:`lunarmc.core.forces.accel_mci`).
-    gp, tp : float64[N_GP], float64[N_TP]
-        Guidance/onboard parameters and truth engine errors.
-    gs : float64[N_GS]
-        Guidance state; ``gs[GS_P:GS_P+5]`` holds the initial braking parameters and
-        ``gs[GS_TGO]`` their predicted time to go (from the start geometry).
-    cand_c, cand_f : float64[K, N_CAND]
-        Coarse and fine site candidates (see :func:`phase_begin`).
-    nav_err : float64[K, 7]
-        Navigation error added to the truth to form the estimate, row ``k % K`` at guidance
-        cycle ``k`` (zeros for perfect navigation).
-    thr_noise : float64[L]
-        Standard normal draws for the thrust noise, ``k % L`` at cycle ``k``.
-    rec : float64[N, N_REC]
-        Trajectory rows: the state at the start of a step and the thrust held over it,
-        for every ``rec_every``-th step, the first step of each phase, and the final state
-        (thrust 0). Rows beyond ``N`` are dropped (``info[I_NROWS]`` tells how many).
-    ev : float64[N_PHASES, N_EV]
-        Per-phase summary (see ``E_*``).
-    info : float64[N_INFO]
-        ``I_STATUS`` (``ST_*``), ``I_FAIL_PHASE``, ``I_NROWS``, ``I_T_END``, ...
-    """
-    y = np.empty(7)
-    yn = np.empty(7)
-    est = np.empty(7)
-    off = np.empty(7)
-    cmd = np.empty(4)
-    applied = np.zeros(6)
-    scratch = np.zeros(N_SCRATCH)
+
+@njit
+def descent_begin(t0, x0, gp, gs, cand_c, cand_f, nav_err, ev, ls, y, est):
+    """Start a descent from ``x0`` at ``t0``: fill the loop state ``ls`` (``LS_*``) and the
+    truth ``y``, begin the braking phase on the estimate ``est`` (see :func:`run_descent`)."""
     for i in range(7):
         y[i] = x0[i]
     for i in range(ev.shape[0]):
         for j in range(ev.shape[1]):
             ev[i, j] = 0.0
-    t = t0
-    tel = 0.0
-    phase = PH_BRAKING
-    status = ST_OK
-    fail_phase = -1
-    krow = 0
-    nstep = 0
-    kcyc = 0
-    nerr = nav_err.shape[0]
-    nthr = thr_noise.shape[0]
+    for i in range(N_LS):
+        ls[i] = 0.0
+    ls[LS_T0] = t0
+    ls[LS_T] = t0
+    ls[LS_PHASE] = PH_BRAKING
+    ls[LS_STATUS] = ST_OK
+    ls[LS_FAIL_PHASE] = -1.0
+    ls[LS_TMIN] = 1e300
+    ls[LS_FORCE_REC] = 1.0
     for i in range(7):
         est[i] = y[i] + nav_err[0, i]
-    phase_begin(phase, t, est, gp, gs, cand_c, cand_f)
-    ev[phase, E_T0] = t
-    m_phase = y[6]
-    t_sum = 0.0
-    tmin_p = 1e300
-    tmax_p = 0.0
-    sat_p = 0.0
-    npc_maxres = 0.0
+    phase_begin(PH_BRAKING, t0, est, gp, gs, cand_c, cand_f)
+    ev[PH_BRAKING, E_T0] = t0
+    ls[LS_M_PHASE] = y[6]
+
+
+@njit
+def descent_step(fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec, rec_every, ev,
+                 ls, y, yn, est, off, cmd, applied, scratch):
+    """One guidance cycle of a descent begun with :func:`descent_begin`: guidance on the
+    estimate, engine, one integration step (with event location), the failure checks and the
+    phase change. Returns True once the descent has ended (touchdown or failure); then call
+    :func:`descent_end`. ``y``, ``yn``, ``est``, ``off`` (7), ``cmd`` (4), ``applied`` (6) and
+    ``scratch`` (N_SCRATCH) are the caller's buffers, kept between calls."""
+    if ls[LS_DONE] != 0.0:
+        return True
+    t0 = ls[LS_T0]
+    t = ls[LS_T]
+    tel = ls[LS_TEL]
+    phase = int(ls[LS_PHASE])
+    status = int(ls[LS_STATUS])
+    fail_phase = int(ls[LS_FAIL_PHASE])
+    krow = int(ls[LS_KROW])
+    nstep = int(ls[LS_NSTEP])
+    kcyc = int(ls[LS_KCYC])
+    m_phase = ls[LS_M_PHASE]
+    t_sum = ls[LS_T_SUM]
+    tmin_p = ls[LS_TMIN]
+    tmax_p = ls[LS_TMAX]
+    sat_p = ls[LS_SAT]
+    npc_maxres = ls[LS_NPC_MAXRES]
+    force_rec = ls[LS_FORCE_REC] != 0.0
+    nerr = nav_err.shape[0]
+    nthr = thr_noise.shape[0]
     mdry = gp[G_MDRY]
-    force_rec = True
-    while True:
+    done = True
+    while True:  # one pass: `break` ends the descent
         row_err = kcyc % nerr
         for i in range(7):
             off[i] = nav_err[row_err, i]
@@ -1851,24 +1859,95 @@ def run_descent(t0, x0, fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise
             tmin_p = 1e300
             tmax_p = 0.0
             sat_p = 0.0
-    # final row (engine state of the last step is irrelevant)
+        done = False
+        break
+    ls[LS_T] = t
+    ls[LS_TEL] = tel
+    ls[LS_PHASE] = phase
+    ls[LS_STATUS] = status
+    ls[LS_FAIL_PHASE] = fail_phase
+    ls[LS_KROW] = krow
+    ls[LS_NSTEP] = nstep
+    ls[LS_KCYC] = kcyc
+    ls[LS_M_PHASE] = m_phase
+    ls[LS_T_SUM] = t_sum
+    ls[LS_TMIN] = tmin_p
+    ls[LS_TMAX] = tmax_p
+    ls[LS_SAT] = sat_p
+    ls[LS_NPC_MAXRES] = npc_maxres
+    ls[LS_FORCE_REC] = 1.0 if force_rec else 0.0
+    ls[LS_DONE] = 1.0 if done else 0.0
+    return done
+
+
+@njit
+def descent_end(rec, info, ls, y, applied):
+    """Write the final trajectory row (engine off) and ``info`` of an ended descent."""
+    krow = int(ls[LS_KROW])
     if krow < rec.shape[0]:
-        applied[0] = 0.0
-        applied[1] = 0.0
-        applied[2] = 0.0
-        applied[3] = 0.0
-        applied[4] = 0.0
-        applied[5] = 0.0
-        _record(rec, krow, t, tel, y, applied, phase, 0.0)
+        for i in range(6):
+            applied[i] = 0.0
+        _record(rec, krow, ls[LS_T], ls[LS_TEL], y, applied, int(ls[LS_PHASE]), 0.0)
         krow += 1
-    info[I_STATUS] = status
-    info[I_FAIL_PHASE] = fail_phase
+        ls[LS_KROW] = krow
+    info[I_STATUS] = ls[LS_STATUS]
+    info[I_FAIL_PHASE] = ls[LS_FAIL_PHASE]
     info[I_NROWS] = min(krow, rec.shape[0])
-    info[I_T_END] = t
-    info[I_PHASE] = phase
-    info[I_NPC_MAXRES] = npc_maxres
-    info[I_STEPS] = nstep
-    info[I_TEL] = tel
+    info[I_T_END] = ls[LS_T]
+    info[I_PHASE] = ls[LS_PHASE]
+    info[I_NPC_MAXRES] = ls[LS_NPC_MAXRES]
+    info[I_STEPS] = ls[LS_NSTEP]
+    info[I_TEL] = ls[LS_TEL]
+
+
+@njit
+def run_descent(t0, x0, fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec,
+                rec_every, ev, info):
+    """Fly the whole closed-loop descent from ``x0`` at ``t0`` (one call, no Python objects):
+    :func:`descent_begin`, :func:`descent_step` until it reports the end, :func:`descent_end`.
+
+    Parameters
+    ----------
+    t0 : float
+        Ignition time, TDB s.
+    x0 : float64[7]
+        Truth state at ignition (MCI m, m/s; kg).
+    fa, work : ForceArrays and its scratch buffer
+        Truth force model (:func:`lunarmc.core.forces.accel_mci`).
+    gp, tp : float64[N_GP], float64[N_TP]
+        Guidance/onboard parameters and truth engine errors.
+    gs : float64[N_GS]
+        Guidance state; ``gs[GS_P:GS_P+5]`` holds the initial braking parameters and
+        ``gs[GS_TGO]`` their predicted time to go (from the start geometry).
+    cand_c, cand_f : float64[K, N_CAND]
+        Coarse and fine site candidates (see :func:`phase_begin`).
+    nav_err : float64[K, 7]
+        Navigation error added to the truth to form the estimate, row ``k % K`` at guidance
+        cycle ``k`` (zeros for perfect navigation).
+    thr_noise : float64[L]
+        Standard normal draws for the thrust noise, ``k % L`` at cycle ``k``.
+    rec : float64[N, N_REC]
+        Trajectory rows: the state at the start of a step and the thrust held over it,
+        for every ``rec_every``-th step, the first step of each phase, and the final state
+        (thrust 0). Rows beyond ``N`` are dropped (``info[I_NROWS]`` tells how many).
+    ev : float64[N_PHASES, N_EV]
+        Per-phase summary (see ``E_*``).
+    info : float64[N_INFO]
+        ``I_STATUS`` (``ST_*``), ``I_FAIL_PHASE``, ``I_NROWS``, ``I_T_END``, ...
+    """
+    y = np.empty(7)
+    yn = np.empty(7)
+    est = np.empty(7)
+    off = np.empty(7)
+    cmd = np.empty(4)
+    applied = np.zeros(6)
+    scratch = np.zeros(N_SCRATCH)
+    ls = np.zeros(N_LS)
+    descent_begin(t0, x0, gp, gs, cand_c, cand_f, nav_err, ev, ls, y, est)
+    while not descent_step(fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec, rec_every, ev,
+                           ls, y, yn, est, off, cmd, applied, scratch):
+        pass
+    descent_end(rec, info, ls, y, applied)
 
 
 # ================================================================ optimal reference

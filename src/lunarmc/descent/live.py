@@ -1,66 +1,69 @@
-"""Fly the nominal descent step by step in Python, calling back after every guidance step,
-so that a viewer can watch the run as it flies (``lunarmc record --connect``).
+"""Fly a descent step by step from Python, telling an observer about every trajectory row as
+it is written, so that a viewer can watch the run as it flies (``lunarmc record --connect``).
 
-The loop composes the same kernels as :func:`lunarmc.core.descent.run_descent` (phase_begin,
-guidance_step on the estimate, engine_apply, advance with event location, phase_end), as
-``tests/test_descent_closed_loop.py::test_python_loop_reproduces_kernel`` checks to round-off;
-it is slower than the one-call kernel and meant for live review only.
+:func:`fly_stepwise` drives the very kernels the one-call :func:`lunarmc.core.descent.run_descent`
+is made of (:func:`~lunarmc.core.descent.descent_begin`, :func:`~lunarmc.core.descent.descent_step`,
+:func:`~lunarmc.core.descent.descent_end`), so a run flown with an observer is the same run,
+bit for bit, as the one in a Monte Carlo table; only the Python call per guidance cycle
+(~10 us) and whatever the observer does are added.
+
+Observers subclass :class:`DescentObserver` (all methods optional):
+
+* ``rows(rows, gs)`` - new trajectory rows (``float64[k, N_REC]``, copies, ``R_*`` columns of
+  :mod:`lunarmc.core.descent`) and the current guidance state (selected sites; read only);
+* ``phase_end(phase, ev_row, tel_s)`` - a phase has ended (``E_*`` summary row);
+* ``navigation(row)`` - a navigation-filter row (filter runs, dict with the columns of the
+  navigation table of :func:`lunarmc.navigation.descent.simulate_filtered`).
 """
 
 from __future__ import annotations
 
-from typing import Callable
-
 import numpy as np
 
 from lunarmc.core import descent as kd
-from lunarmc.descent.guidance import guidance_step, new_guidance_state
-from lunarmc.errors import InputError
-
-PHASE_NAMES = ("main_braking", "fast_adjustment", "coarse_avoidance", "fine_avoidance", "slow_descent", "free_fall")
 
 
-def fly_live(setup, on_sample: Callable[[dict], None], on_event: Callable[[float, str], None] | None = None,
-             max_steps: int = 200_000) -> dict:
-    """Fly the nominal descent of ``setup``; ``on_sample(row)`` gets the trajectory columns of
-    :mod:`lunarmc.recording.columns` (t_s, east_m, north_m, up_m, height_m, speeds, mass_kg)."""
-    s = setup
-    gp = s.gp
-    gs = new_guidance_state(s.start.braking_params, s.start.braking_tgo_s, s.x0, s.t0_tdb_s)
-    y = s.x0.copy()
-    t = s.t0_tdb_s
-    tel = 0.0
+class DescentObserver:
+    """Receives a descent while it flies; the default methods do nothing."""
+
+    def rows(self, rows: np.ndarray, gs: np.ndarray) -> None:
+        """New trajectory rows (``R_*`` columns) and the current guidance state."""
+
+    def phase_end(self, phase: int, ev_row: np.ndarray, tel_s: float) -> None:
+        """Phase ``phase`` ended at ``tel_s`` s after ignition (``E_*`` summary row)."""
+
+    def navigation(self, row: dict) -> None:
+        """One row of the navigation-filter table (filter runs only)."""
+
+
+def fly_stepwise(t0, x0, fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec, rec_every, ev, info,
+                 observer: DescentObserver) -> None:
+    """:func:`lunarmc.core.descent.run_descent`, cycle by cycle, with ``observer`` told of every
+    trajectory row and phase end as they happen (same arguments, same results)."""
+    y = np.empty(7)
     yn = np.empty(7)
-    off = np.zeros(7)
-    app = np.zeros(6)
-    ev = np.zeros((kd.N_PHASES, kd.N_EV))
-    phase = kd.PH_BRAKING
-    kd.phase_begin(phase, t, y, gp, gs, s.cand_c, s.cand_f)
-    m_phase = y[6]
+    est = np.empty(7)
+    off = np.empty(7)
+    cmd = np.empty(4)
+    applied = np.zeros(6)
     scratch = np.zeros(kd.N_SCRATCH)
-    for _ in range(max_steps):
-        cmd, dt, kind, st = guidance_step(phase, t, y.copy(), gp, gs, scratch)
-        if st != kd.ST_OK:
-            raise InputError(f"live descent: guidance failed in {PHASE_NAMES[phase]} (status {st})")
-        mdot = kd.engine_apply(cmd, dt, gp, s.tp, gs, 0.0, app)
-        dtt, hit = kd.advance(phase, kind, t, y, dt, app, mdot, off, s.truth.force_arrays, s.work, gp, gs, yn)
-        tel += dtt
-        t = s.t0_tdb_s + tel
-        y[:] = yn
-        r_pa, v_pa = s.site.mci_to_pa_state(t, y[:3], y[3:6])
-        enu = s.site.pa_to_enu(r_pa)
-        v_enu = np.asarray(v_pa, float) @ s.site.enu_pa.T
-        on_sample({"t_s": tel, "east_m": float(enu[0]), "north_m": float(enu[1]), "up_m": float(enu[2]),
-                   "height_m": float(enu[2]), "speed_mps": float(np.linalg.norm(v_enu)),
-                   "horizontal_speed_mps": float(np.hypot(v_enu[0], v_enu[1])),
-                   "vertical_speed_mps": float(v_enu[2]), "mass_kg": float(y[6]), "phase": phase})
-        if hit:
-            kd.phase_end(phase, t, y, m_phase, gp, gs, ev)
-            if on_event is not None:
-                on_event(tel, f"{PHASE_NAMES[phase]} end: height {enu[2]:.1f} m, mass {y[6]:.1f} kg")
-            if phase == kd.PH_FREEFALL:
-                return {"t_s": tel, "fuel_kg": float(s.vehicle.mass_kg - y[6])}
-            phase += 1
-            kd.phase_begin(phase, t, y, gp, gs, s.cand_c, s.cand_f)
-            m_phase = y[6]
-    raise InputError(f"live descent: no touchdown after {max_steps} steps")
+    ls = np.zeros(kd.N_LS)
+    x0 = np.ascontiguousarray(x0, dtype=np.float64)
+    kd.descent_begin(float(t0), x0, gp, gs, cand_c, cand_f, nav_err, ev, ls, y, est)
+    n_rec = rec.shape[0]
+    sent = 0
+    done = False
+    while not done:
+        phase = int(ls[kd.LS_PHASE])
+        done = kd.descent_step(fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec, int(rec_every), ev,
+                               ls, y, yn, est, off, cmd, applied, scratch)
+        k = min(int(ls[kd.LS_KROW]), n_rec)
+        if k > sent:
+            observer.rows(rec[sent:k].copy(), gs)
+            sent = k
+        if ev[phase, kd.E_DONE] == 1.0 and (int(ls[kd.LS_PHASE]) != phase or phase == kd.PH_FREEFALL):
+            observer.phase_end(phase, ev[phase].copy(), float(ev[phase, kd.E_T1] - t0))
+    kd.descent_end(rec, info, ls, y, applied)
+    k = int(info[kd.I_NROWS])
+    if k > sent:
+        observer.rows(rec[sent:k].copy(), gs)

@@ -713,8 +713,9 @@ def _sensor_errors(vals: Mapping, srcs, dem_err_m: float) -> dict:
 
 
 # ================================================================================ flying
-def _fly_perfect(ctx: DescentContext, spec: _RunSpec):
-    """One kernel call with the context's buffers; returns a DescentResult viewing ``ctx.rec``."""
+def _fly_perfect(ctx: DescentContext, spec: _RunSpec, observer=None):
+    """One kernel call with the context's buffers (or, with ``observer``, the same run cycle by
+    cycle: :func:`lunarmc.descent.live.fly_stepwise`); returns a DescentResult viewing ``ctx.rec``."""
     from lunarmc.descent.phases import PHASE_NAMES, STATUS_NAMES
     from lunarmc.descent.simulate import DescentResult
 
@@ -724,8 +725,14 @@ def _fly_perfect(ctx: DescentContext, spec: _RunSpec):
     gs = ctx.gs0.copy()
     x = np.ascontiguousarray(spec.x0, dtype=np.float64)
     t_start = time.perf_counter()
-    kd.run_descent(spec.t0, x, spec.fa, spec.work, spec.gp, spec.tp, gs, setup.cand_c, setup.cand_f,
-                   ctx.nav0, ctx.thr0, ctx.rec, 1, ev, info)
+    if observer is None:
+        kd.run_descent(spec.t0, x, spec.fa, spec.work, spec.gp, spec.tp, gs, setup.cand_c, setup.cand_f,
+                       ctx.nav0, ctx.thr0, ctx.rec, 1, ev, info)
+    else:
+        from lunarmc.descent.live import fly_stepwise
+
+        fly_stepwise(spec.t0, x, spec.fa, spec.work, spec.gp, spec.tp, gs, setup.cand_c, setup.cand_f,
+                     ctx.nav0, ctx.thr0, ctx.rec, 1, ev, info, observer)
     wall = time.perf_counter() - t_start
     code = int(info[kd.I_STATUS])
     fp = int(info[kd.I_FAIL_PHASE])
@@ -734,13 +741,14 @@ def _fly_perfect(ctx: DescentContext, spec: _RunSpec):
                          ctx.rec, ev, info, gs, spec.t0, float(x[6]), wall)
 
 
-def _fly_filter(ctx: DescentContext, spec: _RunSpec, run_ss, srcs):
+def _fly_filter(ctx: DescentContext, spec: _RunSpec, run_ss, srcs, observer=None):
     from lunarmc.mc.seeding import source_generator
 
     rng = source_generator(run_ss, "navigation")
     sens = _sensor_errors(spec.values, srcs, spec.dem_err_m)
     res, nav = ctx.filter_fn(ctx.setup, x0=spec.x0, t0_tdb_s=spec.t0, engine_errors=spec.engine,
-                             sensor_errors=sens, rng=rng, record=True, record_every=1, force_arrays=spec.fa)
+                             sensor_errors=sens, rng=rng, record=True, record_every=1, force_arrays=spec.fa,
+                             **({} if observer is None else {"observer": observer}))
     return res, nav
 
 
@@ -939,12 +947,12 @@ def _decimated(res):
                          res.t0_tdb_s, res.m0_kg, res.wall_s)
 
 
-def _series(ctx: DescentContext, res, nav: pd.DataFrame | None = None) -> pd.DataFrame:
-    from lunarmc.descent.simulate import trajectory_table
+def series_columns(setup, rows: np.ndarray, gs: np.ndarray) -> dict:
+    """The columns of a run's series (:data:`SERIES_UNITS`) for kernel trajectory rows ``rows``
+    and guidance state ``gs`` (numpy arrays; ``phase_name`` strings)."""
+    from lunarmc.descent.simulate import trajectory_columns
 
-    setup = ctx.setup
-    d = _decimated(res)
-    cols = trajectory_table(setup, d)
+    cols = trajectory_columns(setup, rows, gs)
     thrust = np.asarray(cols["thrust_n"], dtype=float)
     u = np.column_stack([cols["ux_mci"], cols["uy_mci"], cols["uz_mci"]])
     u_enu = setup.site.mci_to_pa(np.asarray(cols["t_tdb_s"], float), u) @ setup.site.enu_pa.T
@@ -956,7 +964,12 @@ def _series(ctx: DescentContext, res, nav: pd.DataFrame | None = None) -> pd.Dat
     out["thrust_up_n"] = thrust * u_enu[:, 2]
     out["phase"] = np.asarray(cols["phase"], dtype=np.int64)
     out["phase_name"] = cols["phase_name"]
-    df = pd.DataFrame(out)
+    return out
+
+
+def _series(ctx: DescentContext, res, nav: pd.DataFrame | None = None) -> pd.DataFrame:
+    d = _decimated(res)
+    df = pd.DataFrame(series_columns(ctx.setup, d.rows, d.gs))
     units = dict(SERIES_UNITS)
     if nav is not None and len(nav) and "t_s" in nav.columns:
         extra = [c for c in nav.columns if (c.startswith("err_") or c.startswith("sigma_")) and c not in df.columns]
@@ -1005,7 +1018,7 @@ def _nav_metrics(nav: pd.DataFrame | None) -> dict:
 
 # ================================================================================= runs
 def run_one(context: DescentContext, run_id: int, inputs: Mapping, run_ss: np.random.SeedSequence,
-            srcs=None) -> dict:
+            srcs=None, observer=None) -> dict:
     """Runner hook: one descent (see the module docstring).
 
     Parameters
@@ -1019,6 +1032,8 @@ def run_one(context: DescentContext, run_id: int, inputs: Mapping, run_ss: np.ra
         ``navigation`` child stream).
     srcs : list of ErrorSource, optional
         The sources the row was sampled with (default: the context's).
+    observer : lunarmc.descent.live.DescentObserver, optional
+        Told of the run as it flies (``lunarmc record --connect``); the results are the same.
 
     Returns
     -------
@@ -1034,11 +1049,11 @@ def run_one(context: DescentContext, run_id: int, inputs: Mapping, run_ss: np.ra
     spec = _run_spec(ctx, run_id, inputs, srcs)
     nav = None
     if ctx.navigation == "filter":
-        res, nav = _fly_filter(ctx, spec, run_ss, srcs)
+        res, nav = _fly_filter(ctx, spec, run_ss, srcs, observer)
         if nav is not None and not isinstance(nav, pd.DataFrame):
             nav = pd.DataFrame(nav)
     else:
-        res = _fly_perfect(ctx, spec)
+        res = _fly_perfect(ctx, spec, observer)
     metrics = _metrics(ctx, res)
     metrics.update(_nav_metrics(nav))
     failed = None

@@ -462,7 +462,7 @@ def navigation_noise(rng: np.random.Generator, n_cycles: int, position_sigma_m: 
 def simulate(setup: DescentSetup, x0=None, t0_tdb_s: float | None = None,
              engine_errors: EngineErrors | None = None, nav_err=None, thrust_noise=None,
              record: bool = True, record_every: int | None = None, gp=None,
-             force_arrays=None) -> DescentResult:
+             force_arrays=None, observer=None) -> DescentResult:
     """Fly one closed-loop descent.
 
     Parameters
@@ -486,6 +486,9 @@ def simulate(setup: DescentSetup, x0=None, t0_tdb_s: float | None = None,
         Guidance parameters (default ``setup.gp``).
     force_arrays : ForceArrays, optional
         Truth model override (e.g. the onboard point mass for a same-model comparison).
+    observer : lunarmc.descent.live.DescentObserver, optional
+        Told of every trajectory row and phase end as the descent flies (the same run, cycle
+        by cycle from Python: :func:`lunarmc.descent.live.fly_stepwise`).
     """
     x = setup.x0 if x0 is None else np.ascontiguousarray(x0, dtype=np.float64).reshape(7)
     t0 = setup.t0_tdb_s if t0_tdb_s is None else float(t0_tdb_s)
@@ -505,8 +508,13 @@ def simulate(setup: DescentSetup, x0=None, t0_tdb_s: float | None = None,
     work = setup.work if force_arrays is None else np.empty(int(fa.flags[cf.F_WORK_SIZE]))
     g = setup.gp if gp is None else gp
     t_start = time.perf_counter()
-    kd.run_descent(t0, x, fa, work, g, tp, gs, setup.cand_c, setup.cand_f, ne, tn, rec,
-                   max(every, 1) if record else 1_000_000, ev, info)
+    every = max(every, 1) if record else 1_000_000
+    if observer is None:
+        kd.run_descent(t0, x, fa, work, g, tp, gs, setup.cand_c, setup.cand_f, ne, tn, rec, every, ev, info)
+    else:
+        from lunarmc.descent.live import fly_stepwise
+
+        fly_stepwise(t0, x, fa, work, g, tp, gs, setup.cand_c, setup.cand_f, ne, tn, rec, every, ev, info, observer)
     wall = time.perf_counter() - t_start
     code = int(info[kd.I_STATUS])
     fp = int(info[kd.I_FAIL_PHASE])
@@ -518,7 +526,13 @@ def simulate(setup: DescentSetup, x0=None, t0_tdb_s: float | None = None,
 # ======================================================================= reporting
 def trajectory_table(setup: DescentSetup, result: DescentResult) -> dict:
     """Trajectory columns (numpy arrays, SI units, see :data:`TRAJECTORY_UNITS`)."""
-    r = result.rows
+    return trajectory_columns(setup, result.rows, result.gs)
+
+
+def trajectory_columns(setup: DescentSetup, rows: np.ndarray, gs: np.ndarray) -> dict:
+    """Trajectory columns of kernel rows ``rows`` (``R_*``) with the guidance state ``gs``
+    (its selected sites set the height reference of phases 3-6); see :func:`trajectory_table`."""
+    r = rows
     site = setup.site
     t = r[:, kd.R_T]
     pos = r[:, kd.R_X:kd.R_X + 3]
@@ -531,8 +545,8 @@ def trajectory_table(setup: DescentSetup, result: DescentResult) -> dict:
     phase = r[:, kd.R_PHASE].astype(np.int64)
     # height above the phase's reference surface
     r_ref = np.full(t.shape, site.r_site_m)
-    rs = float(np.linalg.norm(result.gs[kd.GS_FINE:kd.GS_FINE + 3]))
-    rc = float(np.linalg.norm(result.gs[kd.GS_COARSE:kd.GS_COARSE + 3]))
+    rs = float(np.linalg.norm(gs[kd.GS_FINE:kd.GS_FINE + 3]))
+    rc = float(np.linalg.norm(gs[kd.GS_COARSE:kd.GS_COARSE + 3]))
     if rc > 0:
         r_ref[phase == kd.PH_COARSE] = rc
     if rs > 0:

@@ -33,7 +33,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from lunarmc.errors import ConfigError
+from lunarmc.errors import ConfigError, InputError
 
 log = logging.getLogger(__name__)
 
@@ -74,7 +74,13 @@ class _Adapter:
     def prepare(self, cfg, sc):
         return self.impl.prepare(cfg, sc) if _n_params(self.impl.prepare) >= 2 else self.impl.prepare(cfg)
 
-    def run_one(self, context, run_id, inputs, run_ss, sources):
+    def run_one(self, context, run_id, inputs, run_ss, sources, observer=None):
+        if observer is not None:
+            import inspect
+
+            if "observer" not in inspect.signature(self.impl.run_one).parameters:
+                raise InputError(f"mission {self.name!r} cannot report a run while it flies (no observer support)")
+            return self.impl.run_one(context, run_id, inputs, run_ss, sources, observer=observer)
         if _n_params(self.impl.run_one) >= 5:
             return self.impl.run_one(context, run_id, inputs, run_ss, sources)
         return self.impl.run_one(context, run_id, inputs, run_ss)
@@ -215,8 +221,13 @@ def _failed(reason: str) -> dict:
     return {"status": "failed", "reason": reason, "metrics": {}, "series": None, "events": []}
 
 
-def run_runs(cfg: Mapping, sc: Scenario, run_ids: Sequence[int], progress: bool = True) -> tuple[pd.DataFrame, list, list]:
-    """Simulate runs; returns (runs table, per-run results, metric units)."""
+def run_runs(cfg: Mapping, sc: Scenario, run_ids: Sequence[int], progress: bool = True,
+             observer=None) -> tuple[pd.DataFrame, list, list]:
+    """Simulate runs; returns (runs table, per-run results, metric units).
+
+    ``observer``: passed to the mission's ``run_one`` (one by one, no batch path), which tells
+    it of each run as it flies (``lunarmc record --connect``); the results are the same.
+    """
     from lunarmc.mc.seeding import seed_sequence_from_seed
     from lunarmc.mc.samplers import inputs_by_source
 
@@ -232,7 +243,10 @@ def run_runs(cfg: Mapping, sc: Scenario, run_ids: Sequence[int], progress: bool 
         items.append((int(row["run_id"]), row, rss, run_sources[k]))
     bar = _progress(len(items), f"{sc.key}") if progress else None
     results: list[dict] = []
-    if adapter.has_batch:
+    if observer is not None:
+        for rid, row, rss, srcs in items:
+            results.append(adapter.run_one(context, rid, row, rss, srcs, observer=observer))
+    elif adapter.has_batch:
         try:
             results = list(adapter.run_many(context, items, progress=bar))
         except Exception as exc:  # the batch path failed as a whole: fall back to one by one

@@ -109,6 +109,9 @@ NAV_UNITS = {
 _ERR_COLS = ("err_east_m", "err_north_m", "err_up_m", "err_ve_mps", "err_vn_mps", "err_vu_mps",
              "sigma_east_m", "sigma_north_m", "sigma_up_m", "sigma_ve_mps", "sigma_vn_mps",
              "sigma_vu_mps", "cov_en_m2", "cov_eu_m2", "cov_nu_m2", "nees")
+#: columns of the navigation table (one row per filter step), in order
+NAV_FRAME_COLUMNS = ["t_s", "t_tdb_s", "phase", *_ERR_COLS, "nis_alt", "nis_vel", "nis_fix", "alt_used",
+                     "vel_used", "alt_terrain_sigma_m"]
 
 
 # ============================================================================ config
@@ -347,7 +350,7 @@ def _coast_estimate(x, t_start, dt, fa, work):
 def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_noise=None,
                       sensor_errors: dict | None = None, rng: np.random.Generator = None,
                       record=True, record_every=None, force_arrays=None, *,
-                      filter_cfg: FilterConfig | None = None, x0_estimate=None):
+                      filter_cfg: FilterConfig | None = None, x0_estimate=None, observer=None):
     """Fly one closed-loop descent with the onboard EKF in the loop.
 
     Parameters
@@ -382,6 +385,8 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
     x0_estimate : array_like (6,), optional, keyword-only
         Onboard initial position/velocity (MCI) at ignition; default the nominal ignition
         state moved to ``t0_tdb_s``.
+    observer : lunarmc.descent.live.DescentObserver, optional, keyword-only
+        Told of every trajectory row, phase end and navigation row as the run flies.
 
     Returns
     -------
@@ -523,6 +528,8 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
     def _nav_row(nis_alt, nis_vel, nis_fix, alt_used, vel_used, sig_terr):
         kn.nav_errors(t, gp, kf.x, y, kf.P, errbuf, errsc)
         nav_rows.append((tel, t, phase, *errbuf, nis_alt, nis_vel, nis_fix, alt_used, vel_used, sig_terr))
+        if observer is not None:
+            observer.navigation(dict(zip(NAV_FRAME_COLUMNS, nav_rows[-1])))
 
     def _update(z, h, H, R):
         xp = kf.x.copy()
@@ -555,6 +562,8 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
             kd._record(rec, krow, t, tel, y, applied, phase, mdot)
             krow += 1
             force_rec = False
+            if observer is not None and krow <= nmax:
+                observer.rows(rec[krow - 1:krow].copy(), gs)
         for i in range(6):
             off[i] = est[i] - y[i]
         dtt, hit = kd.advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn)
@@ -617,6 +626,8 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
                 status = kd.ST_CRASH if phase == kd.PH_FREEFALL else kd.ST_CONSTRAINT
                 fail_phase = phase
             force_rec = True
+            if observer is not None:
+                observer.phase_end(phase, ev[phase].copy(), tel)
             if phase == kd.PH_FREEFALL:
                 _nav_row(np.nan, np.nan, np.nan, 0.0, 0.0, np.nan)
                 break
@@ -724,6 +735,8 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
         applied[:] = 0.0
         kd._record(rec, krow, t, tel, y, applied, phase, 0.0)
         krow += 1
+        if observer is not None:
+            observer.rows(rec[krow - 1:krow].copy(), gs)
     info[kd.I_STATUS] = status
     info[kd.I_FAIL_PHASE] = fail_phase
     info[kd.I_NROWS] = min(krow, rec.shape[0])
@@ -824,8 +837,7 @@ def _raise_candidates(cands: np.ndarray, e_m: float) -> np.ndarray:
 
 
 def _nav_frame(rows) -> pd.DataFrame:
-    cols = ["t_s", "t_tdb_s", "phase", *_ERR_COLS, "nis_alt", "nis_vel", "nis_fix", "alt_used",
-            "vel_used", "alt_terrain_sigma_m"]
+    cols = NAV_FRAME_COLUMNS
     a = np.array(rows, dtype=np.float64).reshape(-1, len(cols))
     df = pd.DataFrame(a, columns=cols)
     df["phase"] = df["phase"].astype(np.int64)

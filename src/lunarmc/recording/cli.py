@@ -42,31 +42,44 @@ def _descent_nominal_kwargs(cfg: Mapping, nominal_dir: Path | None) -> dict:
 
 
 def record(cfg: Mapping, mission: str, run: int | None = None, scenario: str | None = None, out=None,
-           connect=None, nominal_dir=None) -> dict:
+           connect=None, nominal_dir=None, pace: float = 0.0) -> dict:
     """Record the nominal (``run=None``) or Monte Carlo run ``run`` of ``mission``.
 
-    The recording is written to ``out`` (``.rrd``) and/or streamed to the viewer at
-    ``connect`` (True: the default local viewer address).
+    With ``connect`` (a viewer URL, or True for the default local viewer address) the run is
+    streamed to the viewer while it flies (:func:`lunarmc.recording.live.stream_descent`,
+    :func:`lunarmc.recording.live_rendezvous.stream_rendezvous_run`), at most ``pace`` mission
+    seconds per wall-clock second if ``pace`` > 0. With ``out`` the recording is (also)
+    written to that ``.rrd`` file.
     """
     from lunarmc import recording as R
 
+    if mission not in ("descent", "rendezvous"):
+        raise InputError(f"record: unknown mission {mission!r} (expected descent or rendezvous)")
     url = _url(connect)
+    info: dict = {}
+    if url is not None:
+        if mission == "descent":
+            from lunarmc.recording.live import stream_descent
+
+            info = stream_descent(cfg, run, scenario, url, pace)
+        else:
+            from lunarmc.recording.live_rendezvous import stream_rendezvous_run
+
+            info = stream_rendezvous_run(cfg, run, scenario, url, pace)
+        if out is None:
+            return info
+    what = "nominal" if run is None else f"run {run}"
     if mission == "descent":
-        if run is None and url is not None and out is None and nominal_dir is None:
-            return _descent_live(cfg, url)
         if run is None:
             kw = _descent_nominal_kwargs(cfg, Path(nominal_dir) if nominal_dir else None)
-            R.write_descent(out, recording_name="descent nominal", run_id=0, connect_url=url, **kw)
-            return {"what": "nominal", "url": url}
-        kw = descent_run_kwargs(cfg, run, scenario)
-        R.write_descent(out, recording_name=f"descent run {run}", run_id=run, connect_url=url, **kw)
-        return {"what": f"run {run}", "url": url}
-    if mission == "rendezvous":
+            R.write_descent(out, recording_name="descent nominal", run_id=0, **kw)
+        else:
+            kw = descent_run_kwargs(cfg, run, scenario)
+            R.write_descent(out, recording_name=f"descent run {run}", run_id=run, **kw)
+    else:
         kw = rendezvous_run_kwargs(cfg, run, scenario)
-        R.write_rendezvous(out, recording_name=f"rendezvous {'nominal' if run is None else f'run {run}'}",
-                           run_id=run or 0, connect_url=url, **kw)
-        return {"what": "nominal" if run is None else f"run {run}", "url": url}
-    raise InputError(f"record: unknown mission {mission!r} (expected descent or rendezvous)")
+        R.write_rendezvous(out, recording_name=f"rendezvous {what}", run_id=run or 0, **kw)
+    return {**info, "what": info.get("what", what), "url": url}
 
 
 def _scenario(cfg: Mapping, mission: str, scenario: str | None, nominal: bool):
@@ -243,24 +256,3 @@ def record_descent_study(cfg: Mapping, scenario: str, mc_dir: Path, out, terrain
     R.write_montecarlo(out, runs, pts, ell or None, samples, worst, terrain=terrain,
                        recording_name=f"descent study {sc.name}", run_id=0)
     return {"runs": len(runs), "worst": list(worst), "trajectories": len(samples)}
-
-
-def _descent_live(cfg: Mapping, url: str) -> dict:
-    """Stream the nominal descent to the viewer at ``url`` while it flies (Python-loop path)."""
-    from lunarmc import recording as R
-    from lunarmc.descent.live import fly_live
-    from lunarmc.descent.simulate import build_setup
-    from lunarmc.recording.live import DescentLive
-
-    setup = build_setup(cfg)
-    terrain = None
-    if setup.terrain is not None:
-        terrain = {"coarse": setup.terrain.coarse, "fine": setup.terrain.fine}
-    stream = R.open_stream(R.APP_DESCENT, "descent nominal (live)", 0, connect_url=url)
-    live = DescentLive(stream, terrain=terrain)
-    try:
-        info = fly_live(setup, live.sample, live.event)
-    finally:
-        live.finish()
-        R.close(stream)
-    return {"what": f"nominal, live ({info['t_s']:.0f} s, fuel {info['fuel_kg']:.1f} kg)", "url": url}
