@@ -75,3 +75,39 @@ def test_toy_study_end_to_end_with_snakemake_report(tmp_path):
     res = subprocess.run(base + ["--configfile", toy, "--report", str(html)], capture_output=True, text=True, env=env)
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-4000:]
     assert html.is_file() and html.stat().st_size > 10_000
+    # --- incremental re-runs on the finished study: a job re-runs when the config sections it
+    # reads change, not whenever the (single, resolved) config file is rewritten
+    import yaml
+
+    def planned(cfg_doc):
+        f = tmp_path / "changed.yaml"
+        f.write_text(yaml.safe_dump(cfg_doc))
+        r = subprocess.run(base + ["-n", "--cores", "2", "--configfile", str(f)], capture_output=True, text=True,
+                           env=env)
+        assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-4000:]
+        return _job_counts(r.stdout)
+
+    doc = yaml.safe_load(Path(toy).read_text())
+    assert planned(doc) == {}  # nothing to do for the unchanged config
+    other = dict(doc, rendezvous={"windows": {"elevation_mask_deg": 7.5}})  # a section no toy job reads
+    assert set(planned(other)) == {"resolved_config", "rank", "report_md", "all"}
+    scs = [dict(s) for s in doc["montecarlo"]["scenarios"]]
+    scs[3]["runs"] = 40  # linear_mc only
+    jobs = planned(dict(doc, montecarlo=dict(doc["montecarlo"], scenarios=scs)))
+    assert jobs == {"resolved_config": 1, "group_config": 1, "mc_chunk": 2, "mc_gather": 1, "mc_statistics": 1,
+                    "rank": 1, "report_md": 1, "all": 1}, jobs
+
+
+def _job_counts(dry_run_stdout: str) -> dict:
+    """Rule -> job count of the 'Job stats' table of a dry run ({} if nothing to do)."""
+    if "Job stats:" not in dry_run_stdout:
+        return {}
+    table = dry_run_stdout.split("Job stats:", 1)[1]
+    counts = {}
+    for line in table.splitlines()[3:]:
+        m = re.match(r"^(\w+)\s+(\d+)$", line.strip())
+        if not m:
+            break
+        if m.group(1) != "total":
+            counts[m.group(1)] = int(m.group(2))
+    return counts

@@ -48,6 +48,75 @@ def all_outputs():
 
 
 
+# ---- Which part of the config a job reads (incremental re-runs)
+# A job reads the config from the copy of its group, `results/<study>/config/<group>.yaml` (the
+# whole resolved config). A group's copy is rewritten only when the config sections its jobs
+# read change (a fingerprint param), so changing a rendezvous setting re-runs the rendezvous
+# jobs, the ranking and the report, not the descent Monte Carlo; changing one scenario re-runs
+# that scenario alone. The sections follow what the package reads (the descent setup ignores
+# `montecarlo`, `rendezvous`, `propagate` and `toy`: lunarmc.descent.montecarlo._NOT_SETUP_SECTIONS);
+# tests/test_workflow.py checks the re-runs on a finished study. Jobs reading everything
+# (ranking, report) read RESOLVED_CONFIG, rewritten whenever anything changes.
+import hashlib as _hashlib
+import json as _json
+
+CONFIG_DIR = f"{RESULTS}/config"
+SHARED_SECTIONS = ("study.seed", "paths", "gravity", "forces", "constants", "spacecraft")
+MISSION_SECTIONS = {
+    "verification": SHARED_SECTIONS + ("propagate",),
+    "descent": SHARED_SECTIONS + ("descent", "terrain"),
+    "rendezvous": SHARED_SECTIONS + ("rendezvous",),
+    "ishigami": SHARED_SECTIONS + ("toy",),
+    "linear": SHARED_SECTIONS + ("toy",),
+}
+MC_COMMON_SECTIONS = ("montecarlo.chunks", "montecarlo.confidence", "montecarlo.success_probability")
+
+
+def _config_at(path):
+    node = config
+    for key in path.split("."):
+        if not isinstance(node, dict) or key not in node:
+            return None
+        node = node[key]
+    return node
+
+
+def config_fingerprint(*paths, extra=None):
+    """Short hash of the config values at ``paths`` (dotted) and ``extra``."""
+    doc = {p: _config_at(p) for p in paths}
+    doc["extra"] = extra
+    return _hashlib.sha256(_json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def group_fingerprint(group):
+    """Fingerprint of what the jobs of a config group read.
+
+    ``verification``/``descent``/``rendezvous``: the mission's sections; ``record_<mission>``:
+    those and all of `montecarlo` (recordings re-fly scenario runs); ``scenario_<name>``: the
+    scenario's mission sections, the shared Monte Carlo settings, the mission's error
+    sources and the scenario entry. Anything else: the whole config.
+    """
+    if group in MISSION_SECTIONS:
+        return config_fingerprint(*MISSION_SECTIONS[group])
+    if group.startswith("record_") and group[7:] in MISSION_SECTIONS:
+        return config_fingerprint(*MISSION_SECTIONS[group[7:]], "montecarlo")
+    if group.startswith("scenario_") and group[9:] in SCENARIOS:
+        sc = SCENARIOS[group[9:]]
+        m = sc["mission"]
+        if m in MISSION_SECTIONS:
+            return config_fingerprint(*MISSION_SECTIONS[m], *MC_COMMON_SECTIONS, f"montecarlo.{m}", extra=sc)
+    return config_fingerprint(extra=config)
+
+
+def group_config(group):
+    """The config file the jobs of ``group`` read."""
+    return f"{CONFIG_DIR}/{group}.yaml"
+
+
+def scenario_config(wildcards):
+    return group_config(f"scenario_{wildcards.scenario}")
+
+
 # ---- Monte Carlo scenarios (used by montecarlo.smk, ranking.smk, report.smk)
 MC = f"{RESULTS}/mc"
 SCENARIOS = {s["name"]: s for s in config["montecarlo"]["scenarios"]}
@@ -57,6 +126,7 @@ wildcard_constraints:
     scenario="[A-Za-z0-9_-]+",
     chunk=r"\d+",
     mission="[a-z]+",
+    cfg_group="[A-Za-z0-9_-]+",
 
 
 def scenario_chunks(name):

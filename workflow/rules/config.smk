@@ -6,11 +6,28 @@ rule resolved_config:
     output:
         RESOLVED_CONFIG,
     params:
-        config=config,
+        fingerprint=config_fingerprint(extra=config),
     log:
         f"{LOGS}/resolved_config.log",
     benchmark:
         f"{BENCH}/resolved_config.tsv"
+    threads: 1
+    resources:
+        mem_mb=200,
+    script:
+        "../scripts/write_config.py"
+
+
+rule group_config:
+    """The resolved config as the jobs of one group read it: rewritten only when the sections
+    they read change (see group_fingerprint in common.smk)."""
+    output:
+        f"{CONFIG_DIR}/{{cfg_group}}.yaml",
+    params:
+        fingerprint=lambda wc: group_fingerprint(wc.cfg_group),
+    log:
+        f"{LOGS}/group_config/{{cfg_group}}.log",
+    localrule: True
     threads: 1
     resources:
         mem_mb=200,

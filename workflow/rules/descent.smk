@@ -5,7 +5,7 @@ rule descent_nominal:
     """Six-phase descent over the synthetic (or configured) DEMs; site selection; fuel-optimal reference."""
     input:
         unpack(terrain_files),
-        config=RESOLVED_CONFIG,
+        config=group_config("descent"),
     output:
         summary=report(f"{RESULTS}/descent/nominal/summary.json", category="Descent", caption="../report/descent_nominal.rst"),
         trajectory=f"{RESULTS}/descent/nominal/trajectory.parquet",

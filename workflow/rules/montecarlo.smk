@@ -6,7 +6,7 @@ rule mc_chunk:
     """Simulate one chunk of a scenario's runs (progress bar in the log)."""
     input:
         unpack(lambda wc: terrain_files(wc, wc.mission)),
-        config=RESOLVED_CONFIG,
+        config=scenario_config,
     output:
         runs=f"{MC}/{{mission}}/{{scenario}}/chunks/runs_{{chunk}}.parquet",
         events=f"{MC}/{{mission}}/{{scenario}}/chunks/events_{{chunk}}.parquet",
@@ -31,7 +31,7 @@ rule mc_chunk:
 rule mc_gather:
     """One runs table and one events table per scenario."""
     input:
-        config=RESOLVED_CONFIG,
+        config=scenario_config,
         runs=lambda wc: chunk_files(wc, "runs"),
         events=lambda wc: chunk_files(wc, "events"),
         series=series_dirs,
@@ -57,7 +57,7 @@ rule mc_gather:
 rule mc_statistics:
     """Percentiles, means, Clopper-Pearson success intervals, dispersion ellipses, run counts."""
     input:
-        config=RESOLVED_CONFIG,
+        config=scenario_config,
         runs=f"{MC}/{{mission}}/{{scenario}}/runs.parquet",
     output:
         parquet=f"{MC}/{{mission}}/{{scenario}}/statistics.parquet",

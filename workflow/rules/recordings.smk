@@ -6,7 +6,7 @@ REC = f"{RESULTS}/recordings"
 rule record_descent_nominal:
     """The nominal descent over both DEMs (hazard-coloured meshes, sites, trajectory, thrust, series, events)."""
     input:
-        config=RESOLVED_CONFIG,
+        config=group_config("record_descent"),
         summary=f"{RESULTS}/descent/nominal/summary.json",
     output:
         rrd=f"{REC}/descent_nominal.rrd",
@@ -33,7 +33,7 @@ if "descent" in MISSIONS_ON:
 rule record_rendezvous_nominal:
     """The nominal rendezvous: both orbits, maneuvers with their delta-v, LVLH relative motion."""
     input:
-        config=RESOLVED_CONFIG,
+        config=group_config("record_rendezvous"),
     output:
         rrd=f"{REC}/rendezvous_nominal.rrd",
     params:
@@ -53,7 +53,7 @@ rule record_descent_study:
     """A descent Monte Carlo scenario: landing cloud and ellipses over the terrain, sample trajectories,
     every run's summary, the worst case of each key metric in full."""
     input:
-        config=RESOLVED_CONFIG,
+        config=group_config("record_descent"),
         runs=f"{MC}/descent/{{scenario}}/runs.parquet",
         coarse=f"{RESULTS}/terrain/dem_2400m.tif",
     output:

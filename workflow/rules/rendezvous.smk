@@ -4,7 +4,7 @@
 rule rendezvous_plan:
     """Differential correction of the four-impulse plan, tracking windows, finite burns."""
     input:
-        config=RESOLVED_CONFIG,
+        config=group_config("rendezvous"),
     output:
         plan=report(f"{RESULTS}/rendezvous/plan/plan.json", category="Rendezvous", caption="../report/rendezvous_plan.rst"),
     params:
@@ -24,7 +24,7 @@ rule rendezvous_plan:
 rule rendezvous_map:
     """Total delta-v over the whole (u1, u3, u4) space, windows ignored."""
     input:
-        config=RESOLVED_CONFIG,
+        config=group_config("rendezvous"),
     output:
         table=f"{RESULTS}/rendezvous/map/dv_map.parquet",
         j_u1=report(f"{RESULTS}/rendezvous/map/dv_map_J_vs_u1.png", category="Rendezvous", caption="../report/dv_map.rst"),

@@ -6,7 +6,7 @@ TERRAIN = f"{RESULTS}/terrain"
 rule terrain:
     """Synthetic crater-field DEMs (2.4 km and 100 m views, optionally over LOLA LDEM_4), hazard maps, sites."""
     input:
-        config=RESOLVED_CONFIG,
+        config=group_config("descent"),
     output:
         coarse=f"{TERRAIN}/dem_2400m.tif",
         fine=f"{TERRAIN}/dem_100m.tif",

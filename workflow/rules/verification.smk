@@ -4,7 +4,7 @@
 rule verify_propagation:
     """Check the dynamics core against independent references (Kepler, J2 theory, solve_ivp, FD STM)."""
     input:
-        config=RESOLVED_CONFIG,
+        config=group_config("verification"),
     output:
         parquet=report(
             f"{RESULTS}/verification/propagation_checks.parquet",
@@ -29,7 +29,7 @@ rule verify_propagation:
 rule propagate:
     """Propagate the configured initial state with the truth model."""
     input:
-        config=RESOLVED_CONFIG,
+        config=group_config("verification"),
     output:
         state=f"{RESULTS}/propagation/final_state.json",
         trajectory=f"{RESULTS}/propagation/trajectory.parquet",
