@@ -63,3 +63,35 @@ def test_record_connect_streams_the_descent_while_it_flies(rerun_server):
     n = rec.entity("descent/local/lander").n_rows
     assert n > 500  # one sample per guidance step over the whole descent (~850)
     assert rec.entity("descent/events").n_rows == 6  # the six phase ends
+
+
+def test_record_rendezvous_filter_run_has_navigation_and_exact_elements(tmp_path):
+    """A filter run's file recording holds the OD error against its bounds (one row per
+    navigation sample of the series) and elements from the exact states: the semi-major axis
+    equals vis-viva on the series' positions and velocities (float64 scalars; 1e-9 relative
+    covers the MCI -> MCE rotation round-off)."""
+    from lunarmc.config import load_config
+    from lunarmc.recording import verify_rrd
+    from lunarmc.recording.cli import rendezvous_run_kwargs
+    from lunarmc.rendezvous.montecarlo import prepare_context
+
+    cfg_path = ROOT / "config" / "default.yaml"
+    out = tmp_path / "rv_run.rrd"
+    assert main(["record", "--config", str(cfg_path), "--mission", "rendezvous", "--run", "0", "--scenario",
+                 "rendezvous_replan", "--out", str(out)]) == 0
+    assert verify_rrd(out).returncode == 0
+    rec = read_rrd(out)
+    cfg = load_config(cfg_path)
+    kw = rendezvous_run_kwargs(cfg, 0, "rendezvous_replan")
+    nav = kw["nav_df"]
+    assert nav is not None and len(nav) > 50
+    assert rec.entity("rendezvous/navigation/nees").n_rows == len(nav)
+    np.testing.assert_array_equal(rec.entity("rendezvous/navigation/nees").array("Scalars:scalars"),
+                                  nav["nees"].to_numpy())
+    s = kw["orbits"]["ascender"]
+    r = np.linalg.norm(s[["x_mci_m", "y_mci_m", "z_mci_m"]].to_numpy(), axis=1)
+    v = np.linalg.norm(s[["vx_mci_mps", "vy_mci_mps", "vz_mci_mps"]].to_numpy(), axis=1)
+    mu = prepare_context(cfg).mu
+    a_km = 1.0 / (2.0 / r - v * v / mu) / 1e3
+    got = rec.entity("rendezvous/elements/a_km/ascender").array("Scalars:scalars")
+    np.testing.assert_allclose(got, a_km, rtol=1e-9)

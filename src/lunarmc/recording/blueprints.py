@@ -49,12 +49,19 @@ def descent_blueprint(root: str = "descent", nav_keys: Iterable[str] = ()) -> rr
     return rrb.Blueprint(descent_views(root, nav_keys), collapse_panels=False)
 
 
-def rendezvous_blueprint(root: str = "rendezvous", element_groups: Iterable[str] = ()) -> rrb.Blueprint:
-    """Orbits around the Moon (MCI) and relative motion (LVLH), element series, event log."""
+def rendezvous_blueprint(root: str = "rendezvous", element_groups: Iterable[str] = (),
+                         navigation: bool = False) -> rrb.Blueprint:
+    """Orbits around the Moon (MCI) and relative motion (LVLH), element series (and, with
+    ``navigation``, the OD error against its 3-sigma bounds and the NEES), event log."""
     root = root.strip("/")
     groups = list(element_groups)
     elem_views = [rrb.TimeSeriesView(origin=f"{root}/elements/{g}", name=g) for g in groups] or \
         [rrb.TimeSeriesView(origin=f"{root}/elements", name="elements")]
+    if navigation:
+        nav = f"{root}/navigation"
+        elem_views += [rrb.TimeSeriesView(origin=f"{nav}/position_m", name="OD position error (RTN)"),
+                       rrb.TimeSeriesView(origin=f"{nav}/velocity_mps", name="OD velocity error (RTN)"),
+                       rrb.TimeSeriesView(origin=f"{nav}/nees", name="OD NEES")]
     return rrb.Blueprint(rrb.Horizontal(
         rrb.Vertical(rrb.Spatial3DView(origin=f"{root}/mci", name="Orbits (MCI)"),
                      rrb.Spatial3DView(origin=f"{root}/lvlh", name="Relative motion (orbiter LVLH)"),

@@ -152,7 +152,7 @@ def rendezvous_run_kwargs(cfg: Mapping, run: int | None, scenario: str | None = 
     ctx = prepare_context(cfg)
     dt = float(ctx.tracking.sample_interval_s * ctx.series_every)
     t_orb = np.arange(ctx.orbiter_r.shape[0]) * dt
-    orbits = {"ascender": s[["t_s", "x_mci_m", "y_mci_m", "z_mci_m"]],
+    orbits = {"ascender": s[["t_s", "x_mci_m", "y_mci_m", "z_mci_m", "vx_mci_mps", "vy_mci_mps", "vz_mci_mps"]],
               "orbiter": pd.DataFrame({"t_s": t_orb, "x_mci_m": ctx.orbiter_r[:, 0], "y_mci_m": ctx.orbiter_r[:, 1],
                                        "z_mci_m": ctx.orbiter_r[:, 2]})}
     man = [e for e in res.get("events") or [] if str(e.get("event", "")).startswith("maneuver_")]
@@ -161,9 +161,14 @@ def rendezvous_run_kwargs(cfg: Mapping, run: int | None, scenario: str | None = 
         dv = np.asarray(ctx.nominal.dv_rtn[k], float)
         scale = e.get("dv_mps", np.linalg.norm(dv)) / max(np.linalg.norm(dv), 1e-12)
         maneuvers.append({"t_s": e["t_s"], "index": k + 1, "dv_rtn_mps": (dv * scale).tolist()})
+    from lunarmc.recording.rendezvous import NAV_ERR_COLUMNS, NAV_SIGMA_COLUMNS
+
+    nav_cols = ["t_s", *NAV_ERR_COLUMNS, *NAV_SIGMA_COLUMNS, "nees"]
+    nav = s[nav_cols].dropna() if all(c in s.columns for c in nav_cols) else None
     return {"plan": None, "orbits": orbits, "maneuvers": maneuvers,
             "rel_lvlh_df": s[["t_s", "radial_m", "along_m", "cross_m"]],
-            "tracking_arcs": _tracking_arcs(ctx, s), "elements_df": _elements(ctx, s)}
+            "tracking_arcs": _tracking_arcs(ctx, s), "elements_df": _elements(ctx, s),
+            "nav_df": nav if nav is not None and len(nav) else None}
 
 
 def _tracking_arcs(ctx, s) -> list[dict]:
@@ -190,23 +195,12 @@ def _tracking_arcs(ctx, s) -> list[dict]:
 
 
 def _elements(ctx, s):
-    """Near-circular elements [a, ex, ey, i, Omega, u] of the ascender in MCE against time
-    (velocities from the sampled positions by central differences)."""
-    import numpy as np
-    import pandas as pd
+    """Near-circular elements [a, ex, ey, i, Omega, u] of the ascender in MCE against time, from
+    the series' states (a burn's epoch appears twice: before and after the impulse)."""
+    from lunarmc.recording.live_rendezvous import ascender_elements
 
-    from lunarmc import frames
-    from lunarmc.rendezvous.elements import state_to_elements
-
-    t = s["t_s"].to_numpy()
-    r = s[["x_mci_m", "y_mci_m", "z_mci_m"]].to_numpy()
-    keep = np.concatenate([[True], np.diff(t) > 0])  # burns split the series: drop repeated epochs
-    t, r = t[keep], r[keep]
-    v = np.gradient(r, t, axis=0)
-    E = np.asarray(state_to_elements(frames.mci_to_mce(r), frames.mci_to_mce(v), ctx.mu))
-    return pd.DataFrame({"t_s": t, "a_km": E[:, 0] / 1e3, "ex": E[:, 1], "ey": E[:, 2],
-                         "i_deg": np.degrees(E[:, 3]), "raan_deg": np.degrees(E[:, 4]) % 360.0,
-                         "u_deg": np.degrees(E[:, 5]) % 360.0})
+    return ascender_elements(ctx.mu, s["t_s"].to_numpy(), s[["x_mci_m", "y_mci_m", "z_mci_m"]].to_numpy(),
+                             s[["vx_mci_mps", "vy_mci_mps", "vz_mci_mps"]].to_numpy())
 
 
 #: metric -> whether larger is worse, for picking the worst runs of a descent study

@@ -17,6 +17,9 @@ entity                                      archetype       time
 ``<root>/lvlh/path``                        LineStrips3D    static
 ``<root>/lvlh/ascender``                    Points3D        mission_time
 ``<root>/elements/<column>/<vehicle>``      Scalars         mission_time
+``<root>/navigation/position_m/{r,t,n}``    Scalars         mission_time (filter runs: error, +-3 sigma, RTN)
+``<root>/navigation/velocity_mps/{r,t,n}``  Scalars         mission_time (same, m/s)
+``<root>/navigation/nees``                  Scalars         mission_time (6-dof NEES)
 ``<root>/events``                           TextLog         mission_time (maneuvers, AOS/LOS)
 ``<root>/plan``                             TextDocument    static (markdown plan summary)
 ==========================================  ==============  ==================================
@@ -168,9 +171,53 @@ def _plan_markdown(plan: Mapping) -> str:
     return "\n".join(lines)
 
 
+#: RTN axis names and (entity, first column of the 6-vector, unit) of the navigation entities
+NAV_AXES = ("r", "t", "n")
+NAV_GROUPS = (("position_m", 0, "m"), ("velocity_mps", 3, "m/s"))
+#: navigation columns of a rendezvous run's series: error and 1-sigma, RTN position then velocity
+NAV_ERR_COLUMNS = ("err_r_m", "err_t_m", "err_n_m", "err_vr_mps", "err_vt_mps", "err_vn_mps")
+NAV_SIGMA_COLUMNS = ("sigma_r_m", "sigma_t_m", "sigma_n_m", "sigma_vr_mps", "sigma_vt_mps", "sigma_vn_mps")
+
+
+def log_navigation_styles(stream: rr.RecordingStream, root: str = "rendezvous", n_sigma: float = 3.0) -> None:
+    """Static series styles of the navigation entities (log once, before :func:`send_navigation`)."""
+    base = f"{root.strip('/')}/navigation"
+    for g, _, unit in NAV_GROUPS:
+        for ax in NAV_AXES:
+            log_static(stream, f"{base}/{g}/{ax}", rr.SeriesLines(
+                names=[f"error {ax} [{unit}]", f"+{n_sigma:g} sigma {ax} [{unit}]", f"-{n_sigma:g} sigma {ax} [{unit}]"],
+                colors=[G.palette(0), (150, 150, 150), (150, 150, 150)]))
+    log_static(stream, f"{base}/nees", rr.SeriesLines(names=["NEES (6 dof)"]))
+
+
+def send_navigation(stream: rr.RecordingStream, t_s, err_rtn, sigma_rtn, nees, root: str = "rendezvous",
+                    n_sigma: float = 3.0) -> int:
+    """Navigation error against ``+-n_sigma`` bounds in the ascender's RTN axes and the NEES.
+
+    ``t_s`` (n,) mission time, s; ``err_rtn``, ``sigma_rtn`` (n, 6): estimate - truth and the
+    filter 1-sigma, position (m) then velocity (m/s), RTN; ``nees`` (n,). Returns n.
+    """
+    t = np.asarray(t_s, dtype=np.float64).reshape(-1)
+    er = np.asarray(err_rtn, dtype=np.float64).reshape(-1, 6)
+    sd = np.asarray(sigma_rtn, dtype=np.float64).reshape(-1, 6)
+    if not (t.size == er.shape[0] == sd.shape[0] == np.size(nees)):
+        raise ValueError(f"send_navigation: t_s ({t.size}), err_rtn ({er.shape[0]}), sigma_rtn ({sd.shape[0]}) "
+                         f"and nees ({np.size(nees)}) must have the same length")
+    base = f"{root.strip('/')}/navigation"
+    idx = duration_index(t)
+    lengths = np.full(t.size, 3)
+    for g, off, _ in NAV_GROUPS:
+        for a, ax in enumerate(NAV_AXES):
+            vals = np.column_stack([er[:, off + a], n_sigma * sd[:, off + a], -n_sigma * sd[:, off + a]])
+            send(stream, f"{base}/{g}/{ax}", idx, rr.Scalars.columns(scalars=vals.ravel()).partition(lengths))
+    send(stream, f"{base}/nees", idx, rr.Scalars.columns(scalars=np.asarray(nees, dtype=np.float64).reshape(-1)))
+    return int(t.size)
+
+
 def record_rendezvous(stream: rr.RecordingStream, plan: Mapping | None, orbits: Mapping[str, pd.DataFrame],
                       maneuvers=None, tracking_arcs=None, rel_lvlh_df: pd.DataFrame | None = None,
-                      elements_df=None, *, root: str = "rendezvous", t0_s: float | None = None,
+                      elements_df=None, *, nav_df: pd.DataFrame | None = None, root: str = "rendezvous",
+                      t0_s: float | None = None,
                       dv_arrow_m_per_mps: float = DV_ARROW_M_PER_MPS, maneuver_vehicle: str = "ascender",
                       blueprint: bool = True) -> dict[str, int]:
     """Record a rendezvous plan (see the module docstring for the entity tree).
@@ -191,6 +238,10 @@ def record_rendezvous(stream: rr.RecordingStream, plan: Mapping | None, orbits: 
         ``t_s``, ``radial_m``, ``along_m``, ``cross_m`` of the ascender in the orbiter's LVLH.
     elements_df : DataFrame or dict name -> DataFrame, optional
         Time column plus numeric element columns; a single DataFrame is the ascender's.
+    nav_df : DataFrame, optional
+        Navigation of a filter run: time column plus :data:`NAV_ERR_COLUMNS`,
+        :data:`NAV_SIGMA_COLUMNS` and ``nees`` (the series of a rendezvous Monte Carlo run);
+        logged by :func:`send_navigation`.
     t0_s : float, optional
         Origin of ``mission_time`` (default: the earliest orbit sample). All tables (orbits,
         maneuvers, arcs, LVLH, elements) must share one time scale; ``mission_time = t - t0_s``.
@@ -293,10 +344,20 @@ def record_rendezvous(stream: rr.RecordingStream, plan: Mapping | None, orbits: 
                 out[ent] = len(t)
                 if c not in groups:
                     groups.append(c)
+    nav_on = False
+    if nav_df is not None and len(nav_df):
+        tc = I.time_column(nav_df, "nav_df")
+        nav = I.frame(nav_df, (tc, *NAV_ERR_COLUMNS, *NAV_SIGMA_COLUMNS, "nees"), "nav_df")
+        log_navigation_styles(stream, root)
+        out[f"{root}/navigation/nees"] = send_navigation(
+            stream, I.col(nav, tc) - t0, nav[list(NAV_ERR_COLUMNS)].to_numpy(float),
+            nav[list(NAV_SIGMA_COLUMNS)].to_numpy(float), I.col(nav, "nees"), root)
+        nav_on = True
     if plan is not None:
         log_static(stream, f"{root}/plan", rr.TextDocument(_plan_markdown(plan), media_type="text/markdown"))
     if blueprint:
         from lunarmc.recording.blueprints import rendezvous_blueprint
 
-        stream.send_blueprint(rendezvous_blueprint(root, groups), make_active=True, make_default=True)
+        stream.send_blueprint(rendezvous_blueprint(root, groups, navigation=nav_on), make_active=True,
+                              make_default=True)
     return out

@@ -62,6 +62,10 @@ Throughput (one core, default config: truth degree 50 + Sun, Jupiter, SRP, relat
 tide, drag; onboard degree 8 + Earth; 60 s tracking): ~8 runs/s with perfect navigation,
 ~3.5 runs/s with the filter (truth 0.1 s, OD 0.15 s, re-planning 0.03 s per run).
 
+Watching a run while it flies: :func:`simulate_run` (and :func:`run_one`) take an optional
+``observer`` (:class:`lunarmc.rendezvous.live.RendezvousObserver`) told of every truth
+segment's samples, re-plan, burn and the end of the run; without one nothing changes.
+
 A run fails (a row with ``status = failed``, never an exception) with reason
 ``crash`` (osculating perilune below the surface after a maneuver), ``numerical_failure``
 (propagation or re-planning failure, non-convergence) or ``constraint_missed`` (escape
@@ -94,6 +98,8 @@ __all__ = [
     "prepare_context",
     "run_one",
     "simulate_run",
+    "lvlh_relative",
+    "navigation_rtn",
     "nominal_plan",
     "insertion_state",
     "replan",
@@ -747,6 +753,7 @@ class _Run:
         self.arc = 0
         self.rec_t, self.rec_x, self.rec_v = [], [], []
         self.nav_rec = []  # (t, estimate - truth (6,), 1-sigma (6,), P_rv (6, 6)) every series epoch
+        self.obs = None  # guarded observer (lunarmc.rendezvous.live), or None
 
     def segment(self, t_b: float):
         """Propagate the truth (and the filter through the tracking data) to ``t_b``."""
@@ -758,6 +765,7 @@ class _Run:
         g = ctx.grid
         if t_b <= self.t:
             return
+        n_nav0 = len(self.nav_rec)
         i0, i1 = g.index_range(self.t, t_b)
         idx = np.arange(i0, i1)
         K = ctx.series_every
@@ -799,6 +807,17 @@ class _Run:
         if self.od is not None:
             self.od.predict(float(t_b), self.q_arcs[self.arc])
         self.t, self.x = float(t_b), np.array(y, float)
+        if self.obs is not None and keep.any():
+            self._notify(n_nav0)
+
+    def _notify(self, n_nav0: int):
+        """Tell the observer of the samples (and navigation records) of the last segment."""
+        from lunarmc.rendezvous.live import _read_only
+
+        t0 = self.ctx.t0
+        nav = [(a[0] - t0, _read_only(a[1]), _read_only(a[2]), _read_only(a[3])) for a in self.nav_rec[n_nav0:]]
+        self.obs.segment(_read_only(self.rec_t[-1] - t0), _read_only(self.rec_x[-1]), _read_only(self.rec_v[-1]),
+                         nav)
 
     def burn(self, dv_exec_mci):
         self.x[3:] += dv_exec_mci
@@ -844,7 +863,7 @@ def _failed(reason, msg, metrics=None, events=None, series=None):
 
 
 def simulate_run(ctx: RendezvousContext, inputs: Mapping, run_ss: np.random.SeedSequence, srcs,
-                 navigation: str | None = None, keep_details: bool = False) -> dict:
+                 navigation: str | None = None, keep_details: bool = False, observer=None) -> dict:
     """Fly one run (see the module docstring); returns the runner's result mapping.
 
     Parameters
@@ -862,7 +881,33 @@ def simulate_run(ctx: RendezvousContext, inputs: Mapping, run_ss: np.random.Seed
         Default ``ctx.navigation``.
     keep_details : bool
         Also return ``details`` (navigation table, OD solutions, plans) for reports.
+    observer : lunarmc.rendezvous.live.RendezvousObserver, optional
+        Told of the run as it flies (``begin``, ``segment`` after every truth segment with
+        samples, ``replan``, ``maneuver``, and ``finish`` exactly once with the result, also
+        for failed runs and, before the exception propagates, if the run raises). The
+        results are the same with or without it. An exception of the observer propagates as
+        :class:`lunarmc.rendezvous.live.ObserverError`.
     """
+    if observer is None:
+        return _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, None)
+    from lunarmc.rendezvous.live import _Guarded
+
+    obs = _Guarded(observer)
+    try:
+        obs.begin(ctx)
+        res = _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs)
+    except BaseException as exc:
+        try:
+            observer.finish(_failed("exception", f"{type(exc).__name__}: {exc}"))
+        except Exception:  # noqa: BLE001 - the run's own exception is the one to report
+            pass
+        raise
+    obs.finish(res)
+    return res
+
+
+def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
+    """Body of :func:`simulate_run` (``obs``: guarded observer or None)."""
     from lunarmc.mc.seeding import source_generator
     from lunarmc.navigation.orbit_determination import OrbitDeterminationFilter, execution_covariance, nees
     from lunarmc.navigation.tracking import draw_tracking_errors
@@ -910,6 +955,7 @@ def simulate_run(ctx: RendezvousContext, inputs: Mapping, run_ss: np.random.Seed
                                       tr.range_rate_sigma_mps, tr.range_bias_sigma_m, tr.range_rate_bias_sigma_mps,
                                       settings=ctx.od, mass_kg=mass0_nom)
     run = _Run(ctx, fa_t, q_arcs, mass, x0, od, errors)
+    run.obs = obs
     metrics: dict = {}
     events: list = []
     u_plan = nom.u_rad.copy()
@@ -972,6 +1018,10 @@ def simulate_run(ctx: RendezvousContext, inputs: Mapping, run_ss: np.random.Seed
                 t_plan[k:] = fl["t"]
                 plans.append({"after": f"od_before_{_MAN[k]}", "u_rad": u_plan.tolist(), "dv_rtn": dv_plan.tolist(),
                               "t_tdb_s": t_plan.tolist(), "iterations": rp["iterations"]})
+                if obs is not None:
+                    obs.replan(k, run.t - ctx.t0, {"iterations": int(rp["iterations"]), "u_rad": u_plan.copy(),
+                                                   "dv_rtn_mps": dv_plan.copy(), "t_impulse_s": t_plan - ctx.t0,
+                                                   "residual": np.array(rp["residual"], float)})
                 t_k = float(fl["t"][0])
                 if t_k <= run.t:
                     return _failed("constraint_missed", f"maneuver {k + 1} re-planned at or before its data cutoff",
@@ -991,6 +1041,8 @@ def simulate_run(ctx: RendezvousContext, inputs: Mapping, run_ss: np.random.Seed
             dv_exec[k] = dv_e
             events.append({"t_s": t_k - ctx.t0, "event": f"maneuver_{k + 1}", "dv_mps": float(np.linalg.norm(dv_e)),
                            "dv_cmd_mps": float(np.linalg.norm(dv_cmd))})
+            if obs is not None:
+                obs.maneuver(k, t_k - ctx.t0, np.array(dv_e, float), np.array(dv_cmd, float))
             rp_ = _perilune_radius(run.x, mu)
             if not math.isfinite(rp_):
                 return _failed("constraint_missed", f"escape (hyperbolic) orbit after maneuver {k + 1}", metrics,
@@ -1073,18 +1125,12 @@ def _series(ctx: RendezvousContext, run: _Run) -> pd.DataFrame:
     t = np.concatenate(run.rec_t) if run.rec_t else np.zeros(0)
     r = np.concatenate(run.rec_x) if run.rec_x else np.zeros((0, 3))
     n = t.size
-    # orbiter at the same (decimated-grid) epochs
-    k = np.rint((t - ctx.t0) / (ctx.tracking.sample_interval_s * ctx.series_every)).astype(int)
-    k = np.clip(k, 0, ctx.orbiter_r.shape[0] - 1)
-    ro, vo = ctx.orbiter_r[k], ctx.orbiter_v[k]
-    er = ro / np.linalg.norm(ro, axis=1)[:, None]
-    hn = np.cross(ro, vo)
-    en = hn / np.linalg.norm(hn, axis=1)[:, None]
-    et = np.cross(en, er)
-    d = r - ro
-    df = pd.DataFrame({"t_s": t - ctx.t0, "x_mci_m": r[:, 0], "y_mci_m": r[:, 1], "z_mci_m": r[:, 2],
-                       "radial_m": np.sum(d * er, axis=1), "along_m": np.sum(d * et, axis=1),
-                       "cross_m": np.sum(d * en, axis=1)})
+    t_s = t - ctx.t0
+    radial, along, cross = lvlh_relative(ctx, t_s, r)
+    v = np.concatenate(run.rec_v) if run.rec_v else np.zeros((0, 3))
+    df = pd.DataFrame({"t_s": t_s, "x_mci_m": r[:, 0], "y_mci_m": r[:, 1], "z_mci_m": r[:, 2],
+                       "vx_mci_mps": v[:, 0], "vy_mci_mps": v[:, 1], "vz_mci_mps": v[:, 2],
+                       "radial_m": radial, "along_m": along, "cross_m": cross})
     nav_cols = ("err_r_m", "err_t_m", "err_n_m", "sigma_r_m", "sigma_t_m", "sigma_n_m",
                 "err_vr_mps", "err_vt_mps", "err_vn_mps", "sigma_vr_mps", "sigma_vt_mps", "sigma_vn_mps", "nees")
     for c in nav_cols:
@@ -1098,12 +1144,82 @@ def _series(ctx: RendezvousContext, run: _Run) -> pd.DataFrame:
             col = df[c].to_numpy().copy()
             col[j[hit]] = nav[c].to_numpy()[hit]
             df[c] = col
-    units = {"t_s": "s", "x_mci_m": "m", "y_mci_m": "m", "z_mci_m": "m", "radial_m": "m", "along_m": "m",
+    units = {"t_s": "s", "x_mci_m": "m", "y_mci_m": "m", "z_mci_m": "m", "vx_mci_mps": "m/s", "vy_mci_mps": "m/s",
+             "vz_mci_mps": "m/s", "radial_m": "m", "along_m": "m",
              "cross_m": "m", "nees": "1"}
     for c in nav_cols[:-1]:
         units[c] = "m" if c.endswith("_m") else "m/s"
     df.attrs["units"] = units
     return df
+
+
+def lvlh_relative(ctx: RendezvousContext, t_s, r_mci_m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position of the ascender relative to the orbiter in the orbiter's LVLH frame.
+
+    The orbiter state is taken at the nearest decimated-grid epoch (``ctx.orbiter_r`` /
+    ``ctx.orbiter_v``, spacing ``ctx.tracking.sample_interval_s * ctx.series_every``); the
+    axes are radial ``r_o / |r_o|``, cross-track ``h_o / |h_o|`` and along-track
+    ``cross x radial``. The series' ``radial_m`` / ``along_m`` / ``cross_m`` columns are this
+    function of the series' ``t_s`` and positions (row by row, bit for bit).
+
+    Parameters
+    ----------
+    ctx : RendezvousContext
+    t_s : array_like (n,)
+        Mission time (TDB s since ``ctx.t0``) of the samples, on the decimated grid.
+    r_mci_m : array_like (n, 3)
+        Ascender positions, MCI, m.
+
+    Returns
+    -------
+    radial_m, along_m, cross_m : ndarray (n,)
+    """
+    t_s = np.asarray(t_s, dtype=np.float64)
+    r = np.asarray(r_mci_m, dtype=np.float64).reshape(-1, 3)
+    k = np.rint(t_s / (ctx.tracking.sample_interval_s * ctx.series_every)).astype(int)
+    k = np.clip(k, 0, ctx.orbiter_r.shape[0] - 1)
+    ro, vo = ctx.orbiter_r[k], ctx.orbiter_v[k]
+    er = ro / np.linalg.norm(ro, axis=1)[:, None]
+    hn = np.cross(ro, vo)
+    en = hn / np.linalg.norm(hn, axis=1)[:, None]
+    et = np.cross(en, er)
+    d = r - ro
+    return np.sum(d * er, axis=1), np.sum(d * et, axis=1), np.sum(d * en, axis=1)
+
+
+def navigation_rtn(err, P, r_mci_m, v_mci_mps) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Navigation error and 1-sigma in the vehicle's RTN frame, and NEES.
+
+    Parameters
+    ----------
+    err : array_like (n, 6)
+        Estimate - truth ``[r (m), v (m/s)]``, MCI.
+    P : array_like (n, 6, 6)
+        Position/velocity covariance of the estimate, MCI (m^2, m^2/s, m^2/s^2).
+    r_mci_m, v_mci_mps : array_like (n, 3)
+        True state defining the RTN axes (rows R, T, N).
+
+    Returns
+    -------
+    err_rtn : ndarray (n, 6)
+        ``[r_R, r_T, r_N (m), v_R, v_T, v_N (m/s)]``.
+    sigma_rtn : ndarray (n, 6)
+        Square roots of the diagonal of the rotated covariance.
+    nees : ndarray (n,)
+        ``err^T P^-1 err`` (frame independent).
+    """
+    e = np.asarray(err, dtype=np.float64).reshape(-1, 6)
+    P = np.asarray(P, dtype=np.float64).reshape(-1, 6, 6)
+    Rm = _rtn_stack(np.asarray(r_mci_m, dtype=np.float64).reshape(-1, 3),
+                    np.asarray(v_mci_mps, dtype=np.float64).reshape(-1, 3))
+    B = np.zeros((e.shape[0], 6, 6))
+    B[:, :3, :3] = Rm
+    B[:, 3:, 3:] = Rm
+    er = np.einsum("nij,nj->ni", B, e)
+    Pr = np.einsum("nij,njk,nlk->nil", B, P, B)
+    sd = np.sqrt(np.maximum(np.diagonal(Pr, axis1=1, axis2=2), 0.0))
+    ne = np.einsum("ni,ni->n", e, np.linalg.solve(P, e[..., None])[..., 0])
+    return er, sd, ne
 
 
 def _rtn_stack(r, v):
@@ -1127,15 +1243,7 @@ def _nav_table(run: _Run, t0: float) -> pd.DataFrame:
     xx = np.concatenate(run.rec_x)
     vv = np.concatenate(run.rec_v)
     j = np.clip(np.searchsorted(tt, t), 0, tt.size - 1)
-    truth = np.hstack([xx[j], vv[j]])
-    Rm = _rtn_stack(truth[:, :3], truth[:, 3:])
-    B = np.zeros((t.size, 6, 6))
-    B[:, :3, :3] = Rm
-    B[:, 3:, 3:] = Rm
-    er = np.einsum("nij,nj->ni", B, e)
-    Pr = np.einsum("nij,njk,nlk->nil", B, P, B)
-    sd = np.sqrt(np.maximum(np.diagonal(Pr, axis1=1, axis2=2), 0.0))
-    ne = np.einsum("ni,ni->n", e, np.linalg.solve(P, e[..., None])[..., 0])
+    er, sd, ne = navigation_rtn(e, P, xx[j], vv[j])
     out = {"t_s": t - t0}
     for i, c in enumerate(cols):
         out[c] = er[:, i]
@@ -1146,8 +1254,8 @@ def _nav_table(run: _Run, t0: float) -> pd.DataFrame:
 
 
 def run_one(context: RendezvousContext, run_id: int, inputs: Mapping, run_ss: np.random.SeedSequence,
-            srcs=None) -> dict:
-    """Runner hook: one Monte Carlo run (see :func:`simulate_run`)."""
+            srcs=None, observer=None) -> dict:
+    """Runner hook: one Monte Carlo run (see :func:`simulate_run`; ``observer`` as there)."""
     if srcs is None:
         srcs = sources(context.cfg)
-    return simulate_run(context, inputs, run_ss, srcs)
+    return simulate_run(context, inputs, run_ss, srcs, observer=observer)
