@@ -191,3 +191,28 @@ def test_geometry_windows_plan(tmp_path):
             v, _ = win.visible(np.array([t]), x[None, :3], DEFAULTS["windows"]["stations"], sc.table,
                                DEFAULTS["windows"]["elevation_mask_deg"], 1737.4e3)
             assert bool(v[0]) == expect, (k, t - ta, t - tb)
+
+
+def test_aim_time_falls_in_its_tracking_pass(optimized_plan):
+    """rendezvous.md: the aim time must fall in [T + 64, T + 83] min of its tracking pass (T =
+    AOS). The pass edges of plan.json's `aim_tracking` are checked against direct visibility
+    of the flown final coast (the backend's propagation from the aim state, not the Kepler
+    orbit the search uses): visible 5 s inside each edge, hidden 5 s outside (the vehicle
+    moves ~8 km in 5 s; two-body planning model, so Kepler and backend agree to metres)."""
+    from lunarmc.timescales import utc_to_tdb_s
+
+    cfg, plan = optimized_plan
+    at = plan["aim_tracking"]
+    sc = build_scenario(cfg)
+    _, fl = _finite_flight(plan, sc)
+    t_aim = float(fl.t_f)
+    ta, tb = at["t_aos"], at["t_los"]
+    assert abs(utc_to_tdb_s(at["aos_utc"]) - ta) < 1e-3
+    assert ta < t_aim < tb and at["visible"]
+    assert at["minutes_after_aos"] == pytest.approx((t_aim - ta) / 60.0, abs=1e-9)
+    assert at["in_window"] == (64.0 <= at["minutes_after_aos"] <= 83.0)
+    for t, expect in ((ta + 5.0, True), (ta - 5.0, False), (tb - 5.0, True), (tb + 5.0, False)):
+        x, _ = sc.backend.coast(t_aim, fl.x_f, t)
+        v, _ = win.visible(np.array([t]), x[None, :3], DEFAULTS["windows"]["stations"], sc.table,
+                           DEFAULTS["windows"]["elevation_mask_deg"], 1737.4e3)
+        assert bool(v[0]) == expect, (t - ta, t - tb)

@@ -864,6 +864,13 @@ def _section_nominal(doc: _Doc, results_dir: Path, summary, plan, conf):
                 ["tracking windows respected", win.get("ok"), ""],
                 ["window violations", len(win.get("violations") or []), ""],
                 ["aim time (UTC)", plan.get("aim_time_utc", "n/a"), ""]]
+        at = plan.get("aim_tracking") or {}
+        if at:
+            lo, hi = (at.get("window_min") or [None, None])[:2]
+            rows += [["aim tracking pass AOS / LOS (UTC)", f"{at.get('aos_utc', 'n/a')} / {at.get('los_utc', 'n/a')}", ""],
+                     [f"aim time after AOS (required {_fmt(lo)}-{_fmt(hi)}, nominal 74)", at.get("minutes_after_aos"),
+                      "min"],
+                     ["aim time inside its window", at.get("in_window"), ""]]
         if comp:
             rows.append([f"comparison: {comp.get('strategy', '?')} strategy J", comp.get("J_mps"), "m/s"])
         if not fb:

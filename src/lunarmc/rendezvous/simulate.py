@@ -458,6 +458,18 @@ def _geometry_windows(sc: Scenario, flight):
                                    float(w["elevation_mask_deg"]), R) for k in range(4)}
 
 
+def aim_tracking(sc: Scenario, flight) -> dict:
+    """Where the achieved aim time falls in its tracking pass (stations of
+    ``rendezvous.windows``; :func:`lunarmc.rendezvous.windows.aim_pass`), UTC strings added."""
+    w = sc.r["windows"]
+    R = float(sc.cfg.get("constants", {}).get("r_moon_sphere_m", 1737.4e3))
+    ap = win.aim_pass(float(flight.t_f), flight.x_f, sc.problem.mu_m3ps2, w["stations"], sc.table,
+                      float(w["elevation_mask_deg"]), R)
+    ap["aos_utc"] = _utc(ap["t_aos"])
+    ap["los_utc"] = _utc(ap["t_los"])
+    return {k: (_f(v) if isinstance(v, float) else v) for k, v in ap.items()}
+
+
 def _timelines(sc: Scenario, flight):
     w = sc.r["windows"]
     if not w["enabled"]:
@@ -611,6 +623,7 @@ def plan_from_scenario(sc: Scenario) -> dict:
         "iterations": int(sol.iterations),
         "models": {"planning": sc.models, "jacobian": r["correct"]["jacobian"]},
         "aim_time_utc": _utc(prob.t_f_tdb_s),
+        "aim_tracking": aim_tracking(sc, fsol.flight if fsol is not None else sol.flight),
         "insertion": sc.insertion,
         "orbiter": sc.orbiter,
         "configured_positions": configured,

@@ -331,8 +331,14 @@ def geometry_window(flight: Flight, k: int, mu, stations, table, elevation_mask_
                 r[mask] = rr @ R_MCE  # MCE -> MCI
         return r
 
+    return _pass_around(t_i, ts, states, stations, table, elevation_mask_deg, r_moon_m)
+
+
+def _pass_around(t_c, ts, states, stations, table, elevation_mask_deg, r_moon_m):
+    """AOS and LOS (TDB s, bisected to ~step/4096) of the pass containing ``t_c`` (else the
+    nearest pass) on the sample times ``ts`` of the trajectory ``states(t) -> r_mci_m``."""
     vis, _ = visible(ts, states(ts), stations, table, elevation_mask_deg, r_moon_m)
-    i0 = int(np.argmin(np.abs(ts - t_i)))
+    i0 = int(np.argmin(np.abs(ts - t_c)))
     if not vis[i0]:
         idx = np.nonzero(vis)[0]
         if idx.size == 0:
@@ -358,6 +364,50 @@ def geometry_window(flight: Flight, k: int, mu, stations, table, elevation_mask_
     t_aos = edge(ts[a], ts[a - 1]) if a > 0 else -math.inf
     t_los = edge(ts[b], ts[b + 1]) if b < ts.size - 1 else math.inf
     return float(t_aos), float(t_los)
+
+
+#: The aim time must fall this many minutes after the AOS of its tracking pass
+#: (rendezvous.md: [T + 64 min, T + 83 min], nominally T + 74 min).
+AIM_AFTER_AOS_MIN = (64.0, 83.0)
+AIM_AFTER_AOS_NOMINAL_MIN = 74.0
+
+
+def aim_pass(t_aim_tdb_s: float, x_aim_mci, mu, stations, table, elevation_mask_deg: float, r_moon_m: float,
+             step_s: float = 20.0) -> dict:
+    """The tracking pass of the aim point and where the aim time falls in it.
+
+    The trajectory around the aim time is the osculating Kepler orbit of the state
+    ``x_aim_mci`` (MCI m, m/s) at ``t_aim_tdb_s``, over one period either side; visibility
+    from any of ``stations`` (elevation mask, lunar occultation: :func:`visible`).
+
+    Returns
+    -------
+    dict
+        ``t_aos``, ``t_los`` (TDB s; the nearest pass if the aim time is not visible),
+        ``visible`` (the aim time inside the pass), ``minutes_after_aos``, ``window_min``
+        (:data:`AIM_AFTER_AOS_MIN`), ``in_window`` (visible and inside it),
+        ``offset_from_nominal_min`` (minutes after AOS minus 74).
+    """
+    x = np.asarray(x_aim_mci, dtype=np.float64)
+    E = elements_mce(x, mu)
+    period = TWO_PI / float(mean_motion(E[0], mu))
+    ts = t_aim_tdb_s + np.arange(-period, period + step_s, step_s)
+    xm = to_mce(x)
+
+    def states(tq):
+        from lunarmc.rendezvous.trajectory import R_MCE
+
+        tq = np.atleast_1d(tq)
+        rr, _ = kepler_propagate(np.tile(xm[:3], (tq.size, 1)), np.tile(xm[3:], (tq.size, 1)), tq - t_aim_tdb_s, mu)
+        return rr @ R_MCE  # MCE -> MCI
+
+    t_aos, t_los = _pass_around(t_aim_tdb_s, ts, states, stations, table, elevation_mask_deg, r_moon_m)
+    inside = bool(t_aos <= t_aim_tdb_s <= t_los)
+    after = (t_aim_tdb_s - t_aos) / 60.0 if math.isfinite(t_aos) else math.nan
+    lo, hi = AIM_AFTER_AOS_MIN
+    return {"t_aos": t_aos, "t_los": t_los, "visible": inside, "minutes_after_aos": after,
+            "window_min": [lo, hi], "in_window": bool(inside and lo <= after <= hi),
+            "offset_from_nominal_min": after - AIM_AFTER_AOS_NOMINAL_MIN}
 
 
 def optimizer_bounds(flight: Flight, revs, mu, finite: FiniteBurnModel, maneuver_ranges: dict,
