@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -179,10 +178,17 @@ def test_sub_segments_and_ncoef():
     assert err8 > 1e-6
 
 
-def test_build_is_fast_and_cached():
-    t0 = time.perf_counter()
-    build_ephemeris_table(T0 + 1e6, T0 + 1e6 + 3 * 86400.0)
-    assert time.perf_counter() - t0 < 1.0
+def test_build_is_cached():
+    # the same span (in DE421 segments) reuses the fitted coefficients: built once per process
+    # (build speed is measured in bench/, not asserted here)
+    from lunarmc import ephemeris as E
+
+    a = build_ephemeris_table(T0 + 1e6, T0 + 1e6 + 3 * 86400.0)
+    hits = E._build.cache_info().hits
+    b = build_ephemeris_table(T0 + 1e6, T0 + 1e6 + 3 * 86400.0)
+    assert E._build.cache_info().hits == hits + 1
+    t = T0 + 1e6 + np.linspace(0.0, 3 * 86400.0, 5)
+    assert np.array_equal(a.position(BODY_EARTH, t), b.position(BODY_EARTH, t))
 
 
 def test_errors():

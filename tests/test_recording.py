@@ -10,10 +10,7 @@ durations are integer nanoseconds (|error| <= 0.5 ns).
 from __future__ import annotations
 
 import math
-import os
-import signal
 import socket
-import subprocess
 import time
 
 import numpy as np
@@ -374,10 +371,8 @@ def test_montecarlo_recording(tmp_path, terrain):
     worst = {"fuel": {"traj_df": _traj(n=201, seed=9), "events": EVENTS, "run_id": 17, "metric": "fuel_kg"},
              "touchdown dispersion": {"traj_df": _traj(n=151, seed=4), "nav_df": _nav(_traj(n=151, seed=4), 3)}}
     path = tmp_path / "mc.rrd"
-    t0 = time.perf_counter()
     R.write_montecarlo(path, runs, lp, {"3sigma": ell}, samples, worst, terrain=terrain, max_triangles=4000,
                        recording_name="study", run_id="s1")
-    assert time.perf_counter() - t0 < 20
     assert R.verify_rrd(path).returncode == 0
     rec = R.read_rrd(path)
     tab = rec.entity("montecarlo/runs")
@@ -417,36 +412,18 @@ def _free_port():
 
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")  # the --save server writes none
-def test_live_stream_reaches_a_viewer_server(tmp_path):
+def test_live_stream_reaches_a_viewer_server(rerun_server):
     """A headless ``rerun --save`` server stands in for the viewer; the streamed run arrives."""
-    port = _free_port()
-    out = tmp_path / "live.rrd"
-    srv = subprocess.Popen([R.readback.rerun_cli(), "--port", str(port), "--save", str(out)],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                           start_new_session=True)  # own process group: the CLI wrapper and the server binary
-    try:
-        deadline = time.time() + 20
-        while time.time() < deadline:
-            with socket.socket() as s:
-                if s.connect_ex(("127.0.0.1", port)) == 0:
-                    break
-            time.sleep(0.1)
-        s = R.open_stream(R.APP_DESCENT, "live", 0, connect_url=f"rerun+http://127.0.0.1:{port}/proxy")
-        live = R.DescentLive(s)
-        traj = _traj(n=60)
-        for row in traj.to_dict("records"):
-            live.sample(row)
-        live.event(150.0, "approach")
-        live.finish()
-        R.close(s)
-        time.sleep(1.0)
-    finally:
-        os.killpg(srv.pid, signal.SIGINT)
-        try:
-            srv.wait(timeout=20)
-        except subprocess.TimeoutExpired:  # pragma: no cover
-            os.killpg(srv.pid, signal.SIGKILL)
-            srv.wait()
+    url, stop = rerun_server
+    s = R.open_stream(R.APP_DESCENT, "live", 0, connect_url=url)
+    live = R.DescentLive(s)
+    traj = _traj(n=60)
+    for row in traj.to_dict("records"):
+        live.sample(row)
+    live.event(150.0, "approach")
+    live.finish()
+    R.close(s)
+    out = stop()
     rec = R.read_rrd(out)
     lander = rec.entity("descent/local/lander")
     assert lander.n_rows == 60

@@ -241,8 +241,7 @@ def test_full_size_reference_pair():
     diff = fine.dem.heights.reshape(100, 10, 100, 10).mean(axis=(1, 3)) - coarse.dem.height_at(gx, gy)
     # Measured RMS 2.5 cm, mean -1 mm (sub-resolution features as above).
     assert np.sqrt(np.mean(diff ** 2)) < 0.06 and abs(np.mean(diff)) < 0.01
-    print(f"full-size pair + coarse selection: {elapsed:.1f} s")
-    assert elapsed < 60.0
+    print(f"full-size pair + coarse selection: {elapsed:.1f} s")  # measured, not asserted (bench/ times it)
 
 
 def test_geotiff_tags_reproduce_dem(tmp_path):
