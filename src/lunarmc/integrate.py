@@ -123,6 +123,43 @@ def _positive(x, name):
     return x
 
 
+def _duration(x, name):
+    """``float(x)``, which must be finite and non-zero (a propagation time, s)."""
+    dur = float(x)
+    if not np.isfinite(dur) or dur == 0.0:
+        raise InputError(f"{name} = {x!r}: expected a finite non-zero value")
+    return dur
+
+
+def _start(t0_tdb_s, r0_mci_m, v0_mci_mps, duration_s, duration_name, force_arrays):
+    """Check the force arrays, ``r0``/``v0`` (3 finite numbers each) and the duration
+    (finite, non-zero), in this order; returns ``(t0, dur, r0, v0)`` as floats/arrays."""
+    _check_fa(force_arrays)
+    r0 = _vec3(r0_mci_m, "r0_mci_m")
+    v0 = _vec3(v0_mci_mps, "v0_mci_mps")
+    return float(t0_tdb_s), _duration(duration_s, duration_name), r0, v0
+
+
+def _initial_value(t0_tdb_s, r0_mci_m, v0_mci_mps, duration_s, force_arrays, mass_kg):
+    """Checked inputs shared by :func:`propagate` and :func:`propagate_stm`.
+
+    Checks, in this order, the force arrays, ``r0_mci_m``, ``v0_mci_mps``,
+    ``duration_s`` (:func:`_start`), ``mass_kg`` (> 0) and the ephemeris coverage of
+    ``[t0, t0 + duration]``, raising :class:`InputError` naming the field.
+
+    Returns
+    -------
+    (t0, dur, mass, y0, work) : float, float, float, ndarray (6,), ndarray
+        Start time (TDB s), duration (s), mass (kg), initial ``[r, v]`` (MCI, m and m/s)
+        and the SH scratch buffer for the kernels.
+    """
+    t0, dur, r0, v0 = _start(t0_tdb_s, r0_mci_m, v0_mci_mps, duration_s, "duration_s",
+                             force_arrays)
+    mass = _positive(mass_kg, "mass_kg")
+    _check_span(force_arrays, t0, t0 + dur)
+    return t0, dur, mass, np.concatenate([r0, v0]), make_work(force_arrays)
+
+
 def _rk4_grid(duration_s, dt_s, n_out):
     n_steps = max(1, int(math.ceil(abs(duration_s) / dt_s - 1e-9)))
     if n_out is None:
@@ -180,17 +217,8 @@ def propagate(t0_tdb_s: float, r0_mci_m, v0_mci_mps, duration_s: float, force_ar
     IntegrationError
         DOP853 failure (status ``max_steps`` or ``step_too_small``).
     """
-    _check_fa(force_arrays)
-    r0 = _vec3(r0_mci_m, "r0_mci_m")
-    v0 = _vec3(v0_mci_mps, "v0_mci_mps")
-    t0 = float(t0_tdb_s)
-    dur = float(duration_s)
-    if not np.isfinite(dur) or dur == 0.0:
-        raise InputError(f"duration_s = {duration_s!r}: expected a finite non-zero value")
-    mass = _positive(mass_kg, "mass_kg")
-    _check_span(force_arrays, t0, t0 + dur)
-    y0 = np.concatenate([r0, v0])
-    work = make_work(force_arrays)
+    t0, dur, mass, y0, work = _initial_value(t0_tdb_s, r0_mci_m, v0_mci_mps, duration_s,
+                                             force_arrays, mass_kg)
     if method == "rk4":
         n_steps, h, every = _rk4_grid(dur, _positive(dt_s, "dt_s"), n_out)
         out = np.empty((n_steps // every + 1, 7))
@@ -229,17 +257,8 @@ def propagate_stm(t0_tdb_s: float, r0_mci_m, v0_mci_mps, duration_s: float,
     (state, Phi) : ndarray (6,), ndarray (6, 6)
         Final ``[r (m), v (m/s)]`` in MCI and ``Phi = d state(t) / d state(t0)``.
     """
-    _check_fa(force_arrays)
-    r0 = _vec3(r0_mci_m, "r0_mci_m")
-    v0 = _vec3(v0_mci_mps, "v0_mci_mps")
-    t0 = float(t0_tdb_s)
-    dur = float(duration_s)
-    if not np.isfinite(dur) or dur == 0.0:
-        raise InputError(f"duration_s = {duration_s!r}: expected a finite non-zero value")
-    mass = _positive(mass_kg, "mass_kg")
-    _check_span(force_arrays, t0, t0 + dur)
-    y0 = np.concatenate([r0, v0])
-    work = make_work(force_arrays)
+    t0, dur, mass, y0, work = _initial_value(t0_tdb_s, r0_mci_m, v0_mci_mps, duration_s,
+                                             force_arrays, mass_kg)
     if method == "rk4":
         n_steps, h, _ = _rk4_grid(dur, _positive(dt_s, "dt_s"), None)
         return ci.rk4_propagate_stm(t0, y0, h, n_steps, mass, force_arrays, work)
@@ -284,9 +303,7 @@ def propagate_batch(t0_tdb_s: float, states0_mci, duration_s: float, force_array
     if not np.all(np.isfinite(masses) & (masses > 0)):
         raise InputError("masses_kg: expected finite values > 0")
     t0 = float(t0_tdb_s)
-    dur = float(duration_s)
-    if not np.isfinite(dur) or dur == 0.0:
-        raise InputError(f"duration_s = {duration_s!r}: expected a finite non-zero value")
+    dur = _duration(duration_s, "duration_s")
     _check_span(force_arrays, t0, t0 + dur)
     n_steps, h, _ = _rk4_grid(dur, _positive(dt_s, "dt_s"), None)
     out = np.empty_like(Y0)
@@ -325,13 +342,8 @@ def propagate_to_event(t0_tdb_s: float, r0_mci_m, v0_mci_mps, max_duration_s: fl
     """
     from lunarmc.core.forces import P_R_SPHERE
 
-    _check_fa(force_arrays)
-    r0 = _vec3(r0_mci_m, "r0_mci_m")
-    v0 = _vec3(v0_mci_mps, "v0_mci_mps")
-    t0 = float(t0_tdb_s)
-    dur = float(max_duration_s)
-    if not np.isfinite(dur) or dur == 0.0:
-        raise InputError(f"max_duration_s = {max_duration_s!r}: expected a finite non-zero value")
+    t0, dur, r0, v0 = _start(t0_tdb_s, r0_mci_m, v0_mci_mps, max_duration_s, "max_duration_s",
+                             force_arrays)
     if direction not in (-1, 0, 1):
         raise InputError(f"direction = {direction!r}: expected -1, 0 or 1")
     value = float(value)

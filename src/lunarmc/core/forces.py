@@ -95,6 +95,18 @@ ROT_NONE = 2
 
 
 @njit_nonrt
+def _add3(ax, ay, az, b):
+    """``(ax, ay, az) + b`` for a 3-tuple ``b`` (accumulating acceleration terms)."""
+    return ax + b[0], ay + b[1], az + b[2]
+
+
+@njit_nonrt
+def _add_sym(g, b):
+    """Sum of two symmetric 3x3 gradients given as 6-tuples ``(xx, xy, xz, yy, yz, zz)``."""
+    return g[0] + b[0], g[1] + b[1], g[2] + b[2], g[3] + b[3], g[4] + b[4], g[5] + b[5]
+
+
+@njit_nonrt
 def rotation_mci_to_pa(t_tdb_s, fa):
     """Rotation matrix MCI -> PA at ``t_tdb_s`` for the selected orientation model (9-tuple)."""
     mode = fa.flags[F_ROTATION]
@@ -124,10 +136,7 @@ def _gravity_pa(xp, yp, zp, fa, work):
         k = -p[P_GM_MOON] * fa.C[0, 0] / (r2 * math.sqrt(r2))
         ax, ay, az = k * xp, k * yp, k * zp
     if f[F_MASCONS] != 0 and fa.mascons.shape[0] > 0:
-        mx, my, mz = mascon_accel(xp, yp, zp, fa.mascons)
-        ax += mx
-        ay += my
-        az += mz
+        ax, ay, az = _add3(ax, ay, az, mascon_accel(xp, yp, zp, fa.mascons))
     return ax, ay, az
 
 
@@ -168,49 +177,29 @@ def _other_accel(rx, ry, rz, vx, vy, vz, mass_kg, fa, ex, ey, ez, sx, sy, sz, jx
     f = fa.flags
     ax = ay = az = 0.0
     if f[F_EARTH] != 0:
-        bx, by, bz = third_body_accel(rx, ry, rz, ex, ey, ez, p[P_GM_EARTH])
-        ax += bx
-        ay += by
-        az += bz
+        ax, ay, az = _add3(ax, ay, az, third_body_accel(rx, ry, rz, ex, ey, ez, p[P_GM_EARTH]))
     if f[F_SUN] != 0:
-        bx, by, bz = third_body_accel(rx, ry, rz, sx, sy, sz, p[P_GM_SUN])
-        ax += bx
-        ay += by
-        az += bz
+        ax, ay, az = _add3(ax, ay, az, third_body_accel(rx, ry, rz, sx, sy, sz, p[P_GM_SUN]))
     if f[F_JUPITER] != 0:
-        bx, by, bz = third_body_accel(rx, ry, rz, jx, jy, jz, p[P_GM_JUP])
-        ax += bx
-        ay += by
-        az += bz
+        ax, ay, az = _add3(ax, ay, az, third_body_accel(rx, ry, rz, jx, jy, jz, p[P_GM_JUP]))
     if f[F_SRP] != 0:
         r_earth = p[P_R_EARTH] if f[F_EARTH_SHADOW] != 0 else 0.0
-        bx, by, bz = srp_accel(rx, ry, rz, sx, sy, sz, ex, ey, ez, p[P_SRP_1AU], p[P_CR],
-                               p[P_AREA], mass_kg, p[P_R_SPHERE], r_earth, p[P_R_SUN],
-                               p[P_AU])
-        ax += bx
-        ay += by
-        az += bz
+        ax, ay, az = _add3(ax, ay, az, srp_accel(
+            rx, ry, rz, sx, sy, sz, ex, ey, ez, p[P_SRP_1AU], p[P_CR], p[P_AREA], mass_kg,
+            p[P_R_SPHERE], r_earth, p[P_R_SUN], p[P_AU]))
     if f[F_RELATIVITY] != 0:
-        bx, by, bz = relativity_accel(rx, ry, rz, vx, vy, vz, p[P_GM_MOON], p[P_C_LIGHT])
-        ax += bx
-        ay += by
-        az += bz
+        ax, ay, az = _add3(ax, ay, az, relativity_accel(rx, ry, rz, vx, vy, vz, p[P_GM_MOON],
+                                                        p[P_C_LIGHT]))
     if f[F_TIDE] != 0:
-        bx, by, bz = tide_accel(rx, ry, rz, ex, ey, ez, p[P_GM_EARTH], p[P_K2],
-                                p[P_R_MOON_TIDE])
-        ax += bx
-        ay += by
-        az += bz
+        ax, ay, az = _add3(ax, ay, az, tide_accel(rx, ry, rz, ex, ey, ez, p[P_GM_EARTH], p[P_K2],
+                                                  p[P_R_MOON_TIDE]))
     if f[F_DRAG] != 0:
         rho = p[P_RHO]
         if p[P_RHO_H] > 0.0:
             r = math.sqrt(rx * rx + ry * ry + rz * rz)
             rho = rho * math.exp(-(r - p[P_R_SPHERE]) / p[P_RHO_H])
-        bx, by, bz = drag_accel(rx, ry, rz, vx, vy, vz, wx, wy, wz, rho, p[P_CD],
-                                p[P_AREA], mass_kg)
-        ax += bx
-        ay += by
-        az += bz
+        ax, ay, az = _add3(ax, ay, az, drag_accel(rx, ry, rz, vx, vy, vz, wx, wy, wz, rho,
+                                                  p[P_CD], p[P_AREA], mass_kg))
     return ax, ay, az
 
 
@@ -307,15 +296,9 @@ def accel_mci_grad(t_tdb_s, rx, ry, rz, vx, vy, vz, mass_kg, fa, work):
         g22 = k3 * zp * zp - k
     if f[F_MASCONS] != 0 and fa.mascons.shape[0] > 0:
         hx, hy, hz, h00, h01, h02, h11, h12, h22 = mascon_accel_grad(xp, yp, zp, fa.mascons)
-        gx += hx
-        gy += hy
-        gz += hz
-        g00 += h00
-        g01 += h01
-        g02 += h02
-        g11 += h11
-        g12 += h12
-        g22 += h22
+        gx, gy, gz = _add3(gx, gy, gz, (hx, hy, hz))
+        g00, g01, g02, g11, g12, g22 = _add_sym((g00, g01, g02, g11, g12, g22),
+                                                (h00, h01, h02, h11, h12, h22))
     ax = m00 * gx + m10 * gy + m20 * gz
     ay = m01 * gx + m11 * gy + m21 * gz
     az = m02 * gx + m12 * gy + m22 * gz
@@ -343,39 +326,17 @@ def accel_mci_grad(t_tdb_s, rx, ry, rz, vx, vy, vz, mass_kg, fa, work):
     ax += bx
     ay += by
     az += bz
+    g = (gxx, gxy, gxz, gyy, gyz, gzz)
     if f[F_EARTH] != 0:
-        b = third_body_grad(rx, ry, rz, ex, ey, ez, p[P_GM_EARTH])
-        gxx += b[0]
-        gxy += b[1]
-        gxz += b[2]
-        gyy += b[3]
-        gyz += b[4]
-        gzz += b[5]
+        g = _add_sym(g, third_body_grad(rx, ry, rz, ex, ey, ez, p[P_GM_EARTH]))
     if f[F_TIDE] != 0:
-        b = tide_grad(rx, ry, rz, ex, ey, ez, p[P_GM_EARTH], p[P_K2], p[P_R_MOON_TIDE])
-        gxx += b[0]
-        gxy += b[1]
-        gxz += b[2]
-        gyy += b[3]
-        gyz += b[4]
-        gzz += b[5]
+        g = _add_sym(g, tide_grad(rx, ry, rz, ex, ey, ez, p[P_GM_EARTH], p[P_K2],
+                                  p[P_R_MOON_TIDE]))
     if f[F_SUN] != 0:
-        b = third_body_grad(rx, ry, rz, sx, sy, sz, p[P_GM_SUN])
-        gxx += b[0]
-        gxy += b[1]
-        gxz += b[2]
-        gyy += b[3]
-        gyz += b[4]
-        gzz += b[5]
+        g = _add_sym(g, third_body_grad(rx, ry, rz, sx, sy, sz, p[P_GM_SUN]))
     if f[F_JUPITER] != 0:
-        b = third_body_grad(rx, ry, rz, jx, jy, jz, p[P_GM_JUP])
-        gxx += b[0]
-        gxy += b[1]
-        gxz += b[2]
-        gyy += b[3]
-        gyz += b[4]
-        gzz += b[5]
-    return ax, ay, az, gxx, gxy, gxz, gyy, gyz, gzz
+        g = _add_sym(g, third_body_grad(rx, ry, rz, jx, jy, jz, p[P_GM_JUP]))
+    return ax, ay, az, g[0], g[1], g[2], g[3], g[4], g[5]
 
 
 @njit_nonrt

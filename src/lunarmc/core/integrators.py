@@ -242,38 +242,55 @@ _ERR_EXP = -1.0 / 8.0
 
 
 @njit_nonrt
+def rk4_stage(x, y, z, vx, vy, vz, px, py, pz, ax, ay, az, c):
+    """RK4 stage point ``(r + c p, v + c a)`` from the step start ``(r, v)`` along the
+    slope ``(p, a)`` (``c`` = h/2 or h)."""
+    return x + c * px, y + c * py, z + c * pz, vx + c * ax, vy + c * ay, vz + c * az
+
+
+@njit_nonrt
+def rk4_sum(y, k1, k2, k3, k4, h6):
+    """RK4 update of one component, ``y + h6 (k1 + 2 (k2 + k3) + k4)`` with ``h6 = h/6``."""
+    return y + h6 * (k1 + 2.0 * (k2 + k3) + k4)
+
+
+@njit_nonrt
+def rk4_combine(s, k1, k2, k3, k4, h6):
+    """RK4 update ``s + h6 (k1 + 2 (k2 + k3) + k4)`` of a 6-state ``s = (r, v)`` from the
+    stage slopes ``k_i = (dr/dt, dv/dt)`` (6-tuples); ``h6 = h/6``. Returns a 6-tuple."""
+    return (rk4_sum(s[0], k1[0], k2[0], k3[0], k4[0], h6),
+            rk4_sum(s[1], k1[1], k2[1], k3[1], k4[1], h6),
+            rk4_sum(s[2], k1[2], k2[2], k3[2], k4[2], h6),
+            rk4_sum(s[3], k1[3], k2[3], k3[3], k4[3], h6),
+            rk4_sum(s[4], k1[4], k2[4], k3[4], k4[4], h6),
+            rk4_sum(s[5], k1[5], k2[5], k3[5], k4[5], h6))
+
+
+@njit_nonrt
 def rk4_step(t, x, y, z, vx, vy, vz, h, mass_kg, fa, work):
     """One classical RK4 step of the 6-state; returns the new (x, y, z, vx, vy, vz)."""
     h2 = 0.5 * h
     a1x, a1y, a1z = accel_mci(t, x, y, z, vx, vy, vz, mass_kg, fa, work)
-    x2 = x + h2 * vx
-    y2 = y + h2 * vy
-    z2 = z + h2 * vz
-    u2 = vx + h2 * a1x
-    v2 = vy + h2 * a1y
-    w2 = vz + h2 * a1z
+    x2, y2, z2, u2, v2, w2 = rk4_stage(x, y, z, vx, vy, vz, vx, vy, vz, a1x, a1y, a1z, h2)
     a2x, a2y, a2z = accel_mci(t + h2, x2, y2, z2, u2, v2, w2, mass_kg, fa, work)
-    x3 = x + h2 * u2
-    y3 = y + h2 * v2
-    z3 = z + h2 * w2
-    u3 = vx + h2 * a2x
-    v3 = vy + h2 * a2y
-    w3 = vz + h2 * a2z
+    x3, y3, z3, u3, v3, w3 = rk4_stage(x, y, z, vx, vy, vz, u2, v2, w2, a2x, a2y, a2z, h2)
     a3x, a3y, a3z = accel_mci(t + h2, x3, y3, z3, u3, v3, w3, mass_kg, fa, work)
-    x4 = x + h * u3
-    y4 = y + h * v3
-    z4 = z + h * w3
-    u4 = vx + h * a3x
-    v4 = vy + h * a3y
-    w4 = vz + h * a3z
+    x4, y4, z4, u4, v4, w4 = rk4_stage(x, y, z, vx, vy, vz, u3, v3, w3, a3x, a3y, a3z, h)
     a4x, a4y, a4z = accel_mci(t + h, x4, y4, z4, u4, v4, w4, mass_kg, fa, work)
-    h6 = h / 6.0
-    return (x + h6 * (vx + 2.0 * (u2 + u3) + u4),
-            y + h6 * (vy + 2.0 * (v2 + v3) + v4),
-            z + h6 * (vz + 2.0 * (w2 + w3) + w4),
-            vx + h6 * (a1x + 2.0 * (a2x + a3x) + a4x),
-            vy + h6 * (a1y + 2.0 * (a2y + a3y) + a4y),
-            vz + h6 * (a1z + 2.0 * (a2z + a3z) + a4z))
+    return rk4_combine((x, y, z, vx, vy, vz), (vx, vy, vz, a1x, a1y, a1z),
+                       (u2, v2, w2, a2x, a2y, a2z), (u3, v3, w3, a3x, a3y, a3z),
+                       (u4, v4, w4, a4x, a4y, a4z), h / 6.0)
+
+
+@njit_nonrt
+def _put_state(a, i, c0, x, y, z, vx, vy, vz):
+    """Write a 6-state into ``a[i, c0:c0 + 6]``."""
+    a[i, c0] = x
+    a[i, c0 + 1] = y
+    a[i, c0 + 2] = z
+    a[i, c0 + 3] = vx
+    a[i, c0 + 4] = vy
+    a[i, c0 + 5] = vz
 
 
 @njit
@@ -310,12 +327,7 @@ def rk4_propagate(t0_tdb_s, y0, dt_s, n_steps, mass_kg, fa, work, out, out_every
     n_out = out.shape[0]
     if n_out > 0:
         out[0, 0] = t0_tdb_s
-        out[0, 1] = x
-        out[0, 2] = y
-        out[0, 3] = z
-        out[0, 4] = vx
-        out[0, 5] = vy
-        out[0, 6] = vz
+        _put_state(out, 0, 1, x, y, z, vx, vy, vz)
     for i in range(n_steps):
         t = t0_tdb_s + i * dt_s
         x, y, z, vx, vy, vz = rk4_step(t, x, y, z, vx, vy, vz, dt_s, mass_kg, fa, work)
@@ -323,20 +335,8 @@ def rk4_propagate(t0_tdb_s, y0, dt_s, n_steps, mass_kg, fa, work, out, out_every
             j = (i + 1) // out_every
             if j < n_out:
                 out[j, 0] = t0_tdb_s + (i + 1) * dt_s
-                out[j, 1] = x
-                out[j, 2] = y
-                out[j, 3] = z
-                out[j, 4] = vx
-                out[j, 5] = vy
-                out[j, 6] = vz
-    res = np.empty(6)
-    res[0] = x
-    res[1] = y
-    res[2] = z
-    res[3] = vx
-    res[4] = vy
-    res[5] = vz
-    return res
+                _put_state(out, j, 1, x, y, z, vx, vy, vz)
+    return np.array((x, y, z, vx, vy, vz))
 
 
 @njit_nonrt
@@ -368,41 +368,23 @@ def rk4_step_thrust(t_tdb_s, y7, dt_s, thrust_mci_n, ve_mps, fa, work, y_out):
     h2 = 0.5 * h
     a1x, a1y, a1z, m1 = deriv_mass_thrust(t_tdb_s, x, y, z, vx, vy, vz, m, tx, ty, tz,
                                           ve_mps, fa, work)
-    x2 = x + h2 * vx
-    y2 = y + h2 * vy
-    z2 = z + h2 * vz
-    u2 = vx + h2 * a1x
-    v2 = vy + h2 * a1y
-    w2 = vz + h2 * a1z
+    x2, y2, z2, u2, v2, w2 = rk4_stage(x, y, z, vx, vy, vz, vx, vy, vz, a1x, a1y, a1z, h2)
     mm2 = m + h2 * m1
     a2x, a2y, a2z, m2 = deriv_mass_thrust(t_tdb_s + h2, x2, y2, z2, u2, v2, w2, mm2, tx, ty,
                                           tz, ve_mps, fa, work)
-    x3 = x + h2 * u2
-    y3 = y + h2 * v2
-    z3 = z + h2 * w2
-    u3 = vx + h2 * a2x
-    v3 = vy + h2 * a2y
-    w3 = vz + h2 * a2z
+    x3, y3, z3, u3, v3, w3 = rk4_stage(x, y, z, vx, vy, vz, u2, v2, w2, a2x, a2y, a2z, h2)
     mm3 = m + h2 * m2
     a3x, a3y, a3z, m3 = deriv_mass_thrust(t_tdb_s + h2, x3, y3, z3, u3, v3, w3, mm3, tx, ty,
                                           tz, ve_mps, fa, work)
-    x4 = x + h * u3
-    y4 = y + h * v3
-    z4 = z + h * w3
-    u4 = vx + h * a3x
-    v4 = vy + h * a3y
-    w4 = vz + h * a3z
+    x4, y4, z4, u4, v4, w4 = rk4_stage(x, y, z, vx, vy, vz, u3, v3, w3, a3x, a3y, a3z, h)
     mm4 = m + h * m3
     a4x, a4y, a4z, m4 = deriv_mass_thrust(t_tdb_s + h, x4, y4, z4, u4, v4, w4, mm4, tx, ty,
                                           tz, ve_mps, fa, work)
     h6 = h / 6.0
-    y_out[0] = x + h6 * (vx + 2.0 * (u2 + u3) + u4)
-    y_out[1] = y + h6 * (vy + 2.0 * (v2 + v3) + v4)
-    y_out[2] = z + h6 * (vz + 2.0 * (w2 + w3) + w4)
-    y_out[3] = vx + h6 * (a1x + 2.0 * (a2x + a3x) + a4x)
-    y_out[4] = vy + h6 * (a1y + 2.0 * (a2y + a3y) + a4y)
-    y_out[5] = vz + h6 * (a1z + 2.0 * (a2z + a3z) + a4z)
-    y_out[6] = m + h6 * (m1 + 2.0 * (m2 + m3) + m4)
+    y_out[0], y_out[1], y_out[2], y_out[3], y_out[4], y_out[5] = rk4_combine(
+        (x, y, z, vx, vy, vz), (vx, vy, vz, a1x, a1y, a1z), (u2, v2, w2, a2x, a2y, a2z),
+        (u3, v3, w3, a3x, a3y, a3z), (u4, v4, w4, a4x, a4y, a4z), h6)
+    y_out[6] = rk4_sum(m, m1, m2, m3, m4, h6)
 
 
 @pnjit
@@ -438,12 +420,7 @@ def rk4_propagate_batch(t0_tdb_s, Y0, dt_s, n_steps, masses_kg, fa, out_final):
         for k in range(n_steps):
             t = t0_tdb_s + k * dt_s
             x, y, z, vx, vy, vz = rk4_step(t, x, y, z, vx, vy, vz, dt_s, m, fa, work)
-        out_final[i, 0] = x
-        out_final[i, 1] = y
-        out_final[i, 2] = z
-        out_final[i, 3] = vx
-        out_final[i, 4] = vy
-        out_final[i, 5] = vz
+        _put_state(out_final, i, 0, x, y, z, vx, vy, vz)
 
 
 # ---------------------------------------------------------------------------
@@ -478,6 +455,29 @@ def _rhs(mode, t, y, mass_kg, fa, work, dy):
     dy[5] = az
 
 
+@njit_nonrt
+def _rk4_point(n, y, c, k, out):
+    """``out[:n] = y[:n] + c k[:n]``: an RK4 stage point of an array state."""
+    for i in range(n):
+        out[i] = y[i] + c * k[i]
+
+
+@njit
+def _stm_initial(y0):
+    """42-state ``[y0[:6], Phi = I]`` (Phi row-major) that starts an STM propagation."""
+    y = np.zeros(42)
+    y[:6] = y0[:6]
+    for i in range(6):
+        y[6 + 7 * i] = 1.0
+    return y
+
+
+@njit
+def _stm_split(y):
+    """``(state, Phi)`` copies from a 42-state: float64[6], float64[6, 6]."""
+    return y[:6].copy(), y[6:].copy().reshape((6, 6))
+
+
 @njit
 def rk4_propagate_stm(t0_tdb_s, y0, dt_s, n_steps, mass_kg, fa, work):
     """Fixed-step RK4 of the state and the 6x6 STM (variational equations).
@@ -490,32 +490,27 @@ def rk4_propagate_stm(t0_tdb_s, y0, dt_s, n_steps, mass_kg, fa, work):
         Final state and ``Phi = d y(t) / d y0``.
     """
     n = 42
-    y = np.zeros(n)
-    y[:6] = y0[:6]
-    for i in range(6):
-        y[6 + 7 * i] = 1.0
+    y = _stm_initial(y0)
     k1 = np.empty(n)
     k2 = np.empty(n)
     k3 = np.empty(n)
     k4 = np.empty(n)
     yt = np.empty(n)
+    h = dt_s
+    h2 = 0.5 * h
+    h6 = h / 6.0
     for s in range(n_steps):
         t = t0_tdb_s + s * dt_s
-        h = dt_s
         _rhs(MODE_STM, t, y, mass_kg, fa, work, k1)
-        for i in range(n):
-            yt[i] = y[i] + 0.5 * h * k1[i]
-        _rhs(MODE_STM, t + 0.5 * h, yt, mass_kg, fa, work, k2)
-        for i in range(n):
-            yt[i] = y[i] + 0.5 * h * k2[i]
-        _rhs(MODE_STM, t + 0.5 * h, yt, mass_kg, fa, work, k3)
-        for i in range(n):
-            yt[i] = y[i] + h * k3[i]
+        _rk4_point(n, y, h2, k1, yt)
+        _rhs(MODE_STM, t + h2, yt, mass_kg, fa, work, k2)
+        _rk4_point(n, y, h2, k2, yt)
+        _rhs(MODE_STM, t + h2, yt, mass_kg, fa, work, k3)
+        _rk4_point(n, y, h, k3, yt)
         _rhs(MODE_STM, t + h, yt, mass_kg, fa, work, k4)
-        h6 = h / 6.0
         for i in range(n):
-            y[i] = y[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
-    return y[:6].copy(), y[6:].copy().reshape((6, 6))
+            y[i] = rk4_sum(y[i], k1[i], k2[i], k3[i], k4[i], h6)
+    return _stm_split(y)
 
 
 # ---------------------------------------------------------------------------
@@ -591,17 +586,23 @@ def _dense_eval(F, y_old, x, n, y_out):
 
 
 @njit_nonrt
+def _dop_stage(mode, s, t, h, y, K, ytmp, n, mass_kg, fa, work):
+    """DOP853 stage ``s``: ``K[s] = f(t + c_s h, y + h sum_j a_sj K[j])`` (ytmp: scratch)."""
+    for i in range(n):
+        acc = 0.0
+        for j in range(s):
+            a = _A[s, j]
+            if a != 0.0:
+                acc += a * K[j, i]
+        ytmp[i] = y[i] + h * acc
+    _rhs(mode, t + _C[s] * h, ytmp, mass_kg, fa, work, K[s])
+
+
+@njit_nonrt
 def _dense_prepare(mode, t, h, y_old, y_new, f_old, f_new, K, F, ytmp, n, mass_kg, fa, work):
     """Three extra stages and the interpolation polynomial of the step [t, t + h]."""
     for s in range(_NS + 1, _NSE):
-        for i in range(n):
-            acc = 0.0
-            for j in range(s):
-                a = _A[s, j]
-                if a != 0.0:
-                    acc += a * K[j, i]
-            ytmp[i] = y_old[i] + h * acc
-        _rhs(mode, t + _C[s] * h, ytmp, mass_kg, fa, work, K[s])
+        _dop_stage(mode, s, t, h, y_old, K, ytmp, n, mass_kg, fa, work)
     for i in range(n):
         dyi = y_new[i] - y_old[i]
         F[0, i] = dyi
@@ -806,14 +807,7 @@ def _dop853_core(mode, n, t0, y0, t_end, rtol, atol, h0, h_max, max_steps, mass_
             for i in range(n):
                 K[0, i] = f[i]
             for s in range(1, _NS):
-                for i in range(n):
-                    acc = 0.0
-                    for j in range(s):
-                        a = _A[s, j]
-                        if a != 0.0:
-                            acc += a * K[j, i]
-                    ytmp[i] = y[i] + h * acc
-                _rhs(mode, t + _C[s] * h, ytmp, mass_kg, fa, work, K[s])
+                _dop_stage(mode, s, t, h, y, K, ytmp, n, mass_kg, fa, work)
             finite = True
             for i in range(n):
                 acc = 0.0
@@ -920,12 +914,8 @@ def dop853_propagate(t0_tdb_s, y0, t_end_tdb_s, rtol, atol, h0_s, max_steps, mas
     (t, y, n_steps, status) : float, float64[6], int, int
         Final time and state, accepted steps, status code.
     """
-    y_final = np.empty(6)
-    ev = np.zeros(1)
-    t, n_steps, status, _ = _dop853_core(MODE_STATE, 6, t0_tdb_s, y0, t_end_tdb_s, rtol, atol,
-                                         h0_s, h_max_s, max_steps, mass_kg, fa, work, t_out,
-                                         out, EV_NONE, ev, y_final)
-    return t, y_final, n_steps, status
+    return dop853_propagate_events(t0_tdb_s, y0, t_end_tdb_s, rtol, atol, h0_s, max_steps,
+                                   mass_kg, fa, work, t_out, out, h_max_s, EV_NONE, np.zeros(1))
 
 
 @njit
@@ -957,18 +947,15 @@ def dop853_propagate_stm(t0_tdb_s, y0, t_end_tdb_s, rtol, atol, h0_s, max_steps,
     -------
     (t, y, Phi, n_steps, status) : float, float64[6], float64[6, 6], int, int
     """
-    y = np.zeros(42)
-    y[:6] = y0[:6]
-    for i in range(6):
-        y[6 + 7 * i] = 1.0
     y_final = np.empty(42)
     t_out = np.empty(0)
     out = np.empty((0, 7))
     ev = np.zeros(1)
-    t, n_steps, status, _ = _dop853_core(MODE_STM, 42, t0_tdb_s, y, t_end_tdb_s, rtol, atol,
-                                         h0_s, h_max_s, max_steps, mass_kg, fa, work, t_out,
-                                         out, EV_NONE, ev, y_final)
-    return t, y_final[:6].copy(), y_final[6:].copy().reshape((6, 6)), n_steps, status
+    t, n_steps, status, _ = _dop853_core(MODE_STM, 42, t0_tdb_s, _stm_initial(y0), t_end_tdb_s,
+                                         rtol, atol, h0_s, h_max_s, max_steps, mass_kg, fa, work,
+                                         t_out, out, EV_NONE, ev, y_final)
+    y, phi = _stm_split(y_final)
+    return t, y, phi, n_steps, status
 
 
 @njit

@@ -67,7 +67,8 @@ import numpy as np
 from lunarmc.core._jit import njit
 from lunarmc.core.descent import (G_E, G_N, G_SITE, G_U, G_W, mci_to_pa_pos, pa_to_mci_dir)
 from lunarmc.core.forces import accel_mci, accel_mci_grad
-from lunarmc.core.terrain import bilinear_height, ray_dem_intersect
+from lunarmc.core.integrators import rk4_combine, rk4_stage
+from lunarmc.core.terrain import bilinear_cell, bilinear_height, ray_dem_intersect
 
 # ------------------------------------------------------------------ filter state layout
 X_R = 0
@@ -161,25 +162,20 @@ def _rk4_grav(t, dt, x, ax_, ay_, az_, m, fa, work, out):
     h2 = 0.5 * dt
     g1 = accel_mci(t, rx, ry, rz, vx, vy, vz, m, fa, work)
     a1x, a1y, a1z = g1[0] + ax_, g1[1] + ay_, g1[2] + az_
-    b2x, b2y, b2z = vx + h2 * a1x, vy + h2 * a1y, vz + h2 * a1z
-    g2 = accel_mci(t + h2, rx + h2 * vx, ry + h2 * vy, rz + h2 * vz, b2x, b2y, b2z, m,
-                   fa, work)
+    x2, y2, z2, b2x, b2y, b2z = rk4_stage(rx, ry, rz, vx, vy, vz, vx, vy, vz, a1x, a1y, a1z, h2)
+    g2 = accel_mci(t + h2, x2, y2, z2, b2x, b2y, b2z, m, fa, work)
     a2x, a2y, a2z = g2[0] + ax_, g2[1] + ay_, g2[2] + az_
-    b3x, b3y, b3z = vx + h2 * a2x, vy + h2 * a2y, vz + h2 * a2z
-    g3 = accel_mci(t + h2, rx + h2 * b2x, ry + h2 * b2y, rz + h2 * b2z, b3x, b3y, b3z, m,
-                   fa, work)
+    x3, y3, z3, b3x, b3y, b3z = rk4_stage(rx, ry, rz, vx, vy, vz, b2x, b2y, b2z, a2x, a2y, a2z,
+                                          h2)
+    g3 = accel_mci(t + h2, x3, y3, z3, b3x, b3y, b3z, m, fa, work)
     a3x, a3y, a3z = g3[0] + ax_, g3[1] + ay_, g3[2] + az_
-    b4x, b4y, b4z = vx + dt * a3x, vy + dt * a3y, vz + dt * a3z
-    g4 = accel_mci(t + dt, rx + dt * b3x, ry + dt * b3y, rz + dt * b3z, b4x, b4y, b4z, m,
-                   fa, work)
+    x4, y4, z4, b4x, b4y, b4z = rk4_stage(rx, ry, rz, vx, vy, vz, b3x, b3y, b3z, a3x, a3y, a3z,
+                                          dt)
+    g4 = accel_mci(t + dt, x4, y4, z4, b4x, b4y, b4z, m, fa, work)
     a4x, a4y, a4z = g4[0] + ax_, g4[1] + ay_, g4[2] + az_
-    h6 = dt / 6.0
-    out[0] = rx + h6 * (vx + 2.0 * (b2x + b3x) + b4x)
-    out[1] = ry + h6 * (vy + 2.0 * (b2y + b3y) + b4y)
-    out[2] = rz + h6 * (vz + 2.0 * (b2z + b3z) + b4z)
-    out[3] = vx + h6 * (a1x + 2.0 * (a2x + a3x) + a4x)
-    out[4] = vy + h6 * (a1y + 2.0 * (a2y + a3y) + a4y)
-    out[5] = vz + h6 * (a1z + 2.0 * (a2z + a3z) + a4z)
+    out[0], out[1], out[2], out[3], out[4], out[5] = rk4_combine(
+        (rx, ry, rz, vx, vy, vz), (vx, vy, vz, a1x, a1y, a1z), (b2x, b2y, b2z, a2x, a2y, a2z),
+        (b3x, b3y, b3z, a3x, a3y, a3z), (b4x, b4y, b4z, a4x, a4y, a4z), dt / 6.0)
 
 
 @njit
@@ -329,24 +325,9 @@ def _from_enu_dir(t, gp, e, n, u):
 def bilinear_gradient(grid, x0, y0, dx, dy, x, y):
     """Gradient ``(dh/dx, dh/dy)`` of the bilinear interpolant (same cell convention as
     :func:`lunarmc.core.terrain.bilinear_height`); NaN outside the pixel-centre hull."""
-    nr = grid.shape[0]
-    nc = grid.shape[1]
-    fi = (y - y0) / dy
-    fj = (x - x0) / dx
-    if not (fi >= 0.0 and fi <= nr - 1.0 and fj >= 0.0 and fj <= nc - 1.0):
+    inside, ti, tj, h00, h01, h10, h11 = bilinear_cell(grid, x0, y0, dx, dy, x, y)
+    if not inside:
         return np.nan, np.nan
-    i = int(math.floor(fi))
-    j = int(math.floor(fj))
-    if i > nr - 2:
-        i = nr - 2
-    if j > nc - 2:
-        j = nc - 2
-    ti = fi - i
-    tj = fj - j
-    h00 = grid[i, j]
-    h01 = grid[i, j + 1]
-    h10 = grid[i + 1, j]
-    h11 = grid[i + 1, j + 1]
     ddj = (1.0 - ti) * (h01 - h00) + ti * (h11 - h10)
     ddi = (1.0 - tj) * (h10 - h00) + tj * (h11 - h01)
     return ddj / dx, ddi / dy
@@ -639,22 +620,29 @@ def nav_errors(t, gp, xe, y, P, out, sc):
 
 
 @njit
+def _height_above_dem(grid, tpar, b, e, n, u, dem_offset):
+    """``(found, dz)``: height ``dz`` (m) of the site-ENU point ``(e, n, u)`` above DEM block
+    ``b`` (raised by ``dem_offset``, curved frame); ``found`` is False when the block is
+    absent or has no finite height there."""
+    if tpar[b + D_PRESENT] == 0.0:
+        return False, 0.0
+    h = bilinear_height(grid, tpar[b + D_X0], tpar[b + D_Y0], tpar[b + D_DX], tpar[b + D_DY],
+                        e, n)
+    if not math.isfinite(h):
+        return False, 0.0
+    return True, u - (h + dem_offset - tpar[TP_ZDATUM] - (e * e + n * n) * tpar[TP_INV2R])
+
+
+@njit
 def ground_height(t, rx, ry, rz, gp, grid_f, grid_c, tpar, dem_offset):
     """Height (m) of a point above the terrain below it: the DEM (fine, else coarse, raised
     by ``dem_offset``) at the point's site-ENU east/north, in the curved ENU frame of the
     ray caster; outside the DEMs, its radius minus the sphere radius ``tpar[TP_RSPHERE]``."""
     e, n, u = _to_enu(t, gp, rx, ry, rz, True)
-    inv2r = tpar[TP_INV2R]
-    if tpar[TP_FINE + D_PRESENT] != 0.0:
-        b = TP_FINE
-        h = bilinear_height(grid_f, tpar[b + D_X0], tpar[b + D_Y0], tpar[b + D_DX],
-                            tpar[b + D_DY], e, n)
-        if math.isfinite(h):
-            return u - (h + dem_offset - tpar[TP_ZDATUM] - (e * e + n * n) * inv2r)
-    if tpar[TP_COARSE + D_PRESENT] != 0.0:
-        b = TP_COARSE
-        h = bilinear_height(grid_c, tpar[b + D_X0], tpar[b + D_Y0], tpar[b + D_DX],
-                            tpar[b + D_DY], e, n)
-        if math.isfinite(h):
-            return u - (h + dem_offset - tpar[TP_ZDATUM] - (e * e + n * n) * inv2r)
+    found, dz = _height_above_dem(grid_f, tpar, TP_FINE, e, n, u, dem_offset)
+    if found:
+        return dz
+    found, dz = _height_above_dem(grid_c, tpar, TP_COARSE, e, n, u, dem_offset)
+    if found:
+        return dz
     return math.sqrt(rx * rx + ry * ry + rz * rz) - tpar[TP_RSPHERE]

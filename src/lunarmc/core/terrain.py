@@ -25,30 +25,44 @@ from lunarmc.core._jit import njit, pnjit
 
 # --------------------------------------------------------------------------- lookup
 @njit
-def bilinear_height(grid, x0, y0, dx, dy, x, y):
-    """Bilinear height at map point ``(x, y)``; NaN outside the pixel-centre hull.
+def bilinear_cell(grid, x0, y0, dx, dy, x, y):
+    """Interpolation cell of map point ``(x, y)`` (grid convention of the module docstring).
 
-    Returns NaN if ``(x, y)`` lies outside ``[x0, x0+(m-1)dx] x [y0, y0+(n-1)dy]``
-    or if any of the four surrounding samples is NaN.
+    Returns
+    -------
+    (inside, ti, tj, h00, h01, h10, h11) : bool and 6 floats
+        ``inside`` is False (and the rest 0) outside the pixel-centre hull
+        ``[x0, x0+(m-1)dx] x [y0, y0+(n-1)dy]``. Else ``ti``/``tj`` are the fractions of
+        the point within the cell along rows/columns (the last row/column belongs to the
+        cell before it) and ``h00, h01, h10, h11`` the heights at its corners
+        ``[i, j], [i, j+1], [i+1, j], [i+1, j+1]`` (may be NaN).
     """
     n = grid.shape[0]
     m = grid.shape[1]
     fi = (y - y0) / dy
     fj = (x - x0) / dx
     if not (fi >= 0.0 and fi <= n - 1.0 and fj >= 0.0 and fj <= m - 1.0):
-        return np.nan
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     i = int(math.floor(fi))
     j = int(math.floor(fj))
     if i > n - 2:
         i = n - 2
     if j > m - 2:
         j = m - 2
-    ti = fi - i
-    tj = fj - j
-    h00 = grid[i, j]
-    h01 = grid[i, j + 1]
-    h10 = grid[i + 1, j]
-    h11 = grid[i + 1, j + 1]
+    return (True, fi - i, fj - j, grid[i, j], grid[i, j + 1], grid[i + 1, j],
+            grid[i + 1, j + 1])
+
+
+@njit
+def bilinear_height(grid, x0, y0, dx, dy, x, y):
+    """Bilinear height at map point ``(x, y)``; NaN outside the pixel-centre hull.
+
+    Returns NaN if ``(x, y)`` lies outside ``[x0, x0+(m-1)dx] x [y0, y0+(n-1)dy]``
+    or if any of the four surrounding samples is NaN.
+    """
+    inside, ti, tj, h00, h01, h10, h11 = bilinear_cell(grid, x0, y0, dx, dy, x, y)
+    if not inside:
+        return np.nan
     return ((1.0 - ti) * ((1.0 - tj) * h00 + tj * h01)
             + ti * ((1.0 - tj) * h10 + tj * h11))
 

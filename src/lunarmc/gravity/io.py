@@ -459,6 +459,28 @@ def _split(line):
     return [t for t in re.split(r"[,\s]+", line.strip()) if t]
 
 
+def _coef_row(p, lineno, line, tok, expected, strict_int=False):
+    """Row tuple ``(lineno, n, m, C, S, sigma_C, sigma_S)`` from the tokens of a line.
+
+    ``tok`` must hold 4 (``n m C S``) or 6 values (sigmas then kept, else None);
+    ``strict_int`` also requires ``n`` and ``m`` to be written as plain integers.
+    Otherwise raises :class:`InputError` naming the file, the line and ``expected``.
+    """
+    try:
+        if len(tok) not in (4, 6) or (strict_int and not (_is_int(tok[0]) and _is_int(tok[1]))):
+            raise ValueError
+        n = int(tok[0])
+        m = int(tok[1])
+        vals = [_num(t) for t in tok[2:]]
+    except ValueError:
+        raise InputError(
+            f"gravity file '{p}', line {lineno}: cannot parse row {line[:60]!r} "
+            f"(expected {expected})"
+        ) from None
+    sc, ss = (vals[2], vals[3]) if len(vals) == 4 else (None, None)
+    return lineno, n, m, vals[0], vals[1], sc, ss
+
+
 def read_shadr(path, nmax=None, gm_m3ps2=None, r_ref_m=None):
     """Read a PDS SHADR file (``.tab``/``.sha``, e.g. the GRAIL GRGM/GL fields).
 
@@ -498,19 +520,7 @@ def read_shadr(path, nmax=None, gm_m3ps2=None, r_ref_m=None):
             ref = [_num(t) for t in tok[6:8]] if len(tok) >= 8 else []
             header = (r_km, gm_km, deg, order, ref)
             continue
-        try:
-            if len(tok) not in (4, 6):
-                raise ValueError
-            n = int(tok[0])
-            m = int(tok[1])
-            vals = [_num(t) for t in tok[2:]]
-        except ValueError:
-            raise InputError(
-                f"gravity file '{p}', line {lineno}: cannot parse row {line[:60]!r} "
-                "(expected n, m, C, S[, sigma_C, sigma_S])"
-            ) from None
-        sc, ss = (vals[2], vals[3]) if len(vals) == 4 else (None, None)
-        rows.append((lineno, n, m, vals[0], vals[1], sc, ss))
+        rows.append(_coef_row(p, lineno, line, tok, "n, m, C, S[, sigma_C, sigma_S]"))
     if header is None:
         raise InputError(f"gravity file '{p}': empty (no SHADR header line)")
     r_km, gm_km, deg, order, ref = header
@@ -607,19 +617,8 @@ def read_nmcs_table(path, gm_m3ps2=None, r_ref_m=None, nmax=None):
                     continue
             if not any(_is_num(t) for t in tok):
                 continue  # column names
-        try:
-            if len(tok) not in (4, 6) or not (_is_int(tok[0]) and _is_int(tok[1])):
-                raise ValueError
-            n = int(tok[0])
-            m = int(tok[1])
-            vals = [_num(t) for t in tok[2:]]
-        except ValueError:
-            raise InputError(
-                f"gravity file '{p}', line {lineno}: cannot parse row {line[:60]!r} "
-                "(expected n m C S [sigma_C sigma_S])"
-            ) from None
-        sc, ss = (vals[2], vals[3]) if len(vals) == 4 else (None, None)
-        rows.append((lineno, n, m, vals[0], vals[1], sc, ss))
+        rows.append(_coef_row(p, lineno, line, tok, "n m C S [sigma_C sigma_S]",
+                              strict_int=True))
     if not rows:
         raise InputError(f"gravity file '{p}': no coefficient rows found")
     gm_from = "file"
