@@ -329,6 +329,7 @@ properties:
           trim_thrust_n: {description: 2 x 10 N, type: number, exclusiveMinimum: 0, default: 20.0}
           trim_dv_mps: {type: number, minimum: 0, default: 0.3}
           step_s: {type: number, exclusiveMinimum: 0, default: 1.0}
+          monte_carlo: {description: "the rendezvous Monte Carlo truth flies every maneuver as this finite burn (thrust arc centred on the impulse time, thrust inertially fixed along the executed delta-v, true mass); false = impulsive truth. Orbit determination and re-planning stay impulsive either way; independent of enabled (the plan's finite-burn report)", type: boolean, default: true}
       windows:
         type: object
         additionalProperties: false
@@ -430,6 +431,12 @@ properties:
       regional_dem:
         description: global/regional DEM (e.g. {data_dir}/LDEM_4.LBL) laid under the synthetic coarse field so the site's elevation and regional slope are real; null = none
         type: [string, "null"]
+        default: null
+      fine_per_coarse_site:
+        description: number of top-ranked coarse candidates that get their own fine DEM and fine site selection (candidate 0 = fine_dem or the synthetic one; the others synthetic, generated in memory around each candidate with seed [terrain seed, k]); a run whose coarse site has none hovers over the coarse site without fine avoidance; null = all coarse candidates, at most 8 (each costs ~2 s of setup and ~16 MB)
+        type: [integer, "null"]
+        minimum: 1
+        maximum: 8
         default: null
   descent:
     description: Mission A, six-phase closed-loop powered descent (Chang'e-3 style)

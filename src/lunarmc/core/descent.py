@@ -238,13 +238,15 @@ I_TEL = 7             #: duration since ignition, s (full resolution)
 N_INFO = 8
 
 # candidate rows: surface point PA (3), map x, map y (m), score without the diversion
-# term, diversion penalty per metre
+# term, diversion penalty per metre, group (fine rows: index of the coarse candidate whose
+# fine DEM the row belongs to; rows of one group are contiguous)
 C_P = 0
 C_X = 3
 C_Y = 4
 C_SCORE = 5
 C_PEN = 6
-N_CAND = 7
+C_GROUP = 7
+N_CAND = 8
 
 # scratch layout (float64[N_SCRATCH])
 S_RES = 0             #: (5) residual
@@ -914,13 +916,16 @@ def _geff_pa(gp, rx, ry, rz, vx, vy, vz):
 
 
 @njit
-def _select(cands, fine, gp, ex, ny_, fallback_i):
+def _select(cands, fine, gp, ex, ny_, fallback_i, group):
     """Best candidate for the nadir map point (ex, ny_): max of the score without
     diversion minus ``penalty x distance``; fine candidates farther than G_SEL_FINE_MAX
-    are ignored; ``fallback_i`` when none qualifies."""
+    or whose ``C_GROUP`` is not ``group`` are ignored; ``fallback_i`` when none
+    qualifies."""
     best = -1
     bs = -1e300
     for i in range(cands.shape[0]):
+        if fine and cands[i, C_GROUP] != group:
+            continue
         d = math.hypot(cands[i, C_X] - ex, cands[i, C_Y] - ny_)
         if fine and d > gp[G_SEL_FINE_MAX]:
             continue
@@ -951,9 +956,12 @@ def phase_begin(phase, t, est, gp, gs, cand_c, cand_f):
     """Initialise the guidance of ``phase`` at time ``t`` from the estimated state.
 
     Phase 3 selects the coarse site among ``cand_c`` for the current nadir point, phase 4
-    the fine site among ``cand_f`` (both float64[K, N_CAND]: surface point PA (m), map x,
-    map y (m), score without the diversion term, diversion penalty per metre); with no
-    candidate the nominal site (coarse) or the coarse site (fine) is kept.
+    the fine site among the rows of ``cand_f`` whose ``C_GROUP`` is the selected coarse
+    index ``gs[GS_COARSE_I]`` (both float64[K, N_CAND]: surface point PA (m), map x,
+    map y (m), score without the diversion term, diversion penalty per metre, group);
+    with no candidate the nominal site (coarse) or the coarse site (fine) is kept.
+    ``gs[GS_COARSE_I]`` is the row of ``cand_c``; ``gs[GS_FINE_I]`` the index of the
+    fine row within its group (-1: none).
     """
     gs[GS_T_PHASE] = t
     gs[GS_STAGE] = 0.0
@@ -972,7 +980,7 @@ def phase_begin(phase, t, est, gp, gs, cand_c, cand_f):
         n = dx * gp[G_N] + dy * gp[G_N + 1] + dz * gp[G_N + 2]
         i = -1
         if cand_c.shape[0] > 0:
-            i = _select(cand_c, False, gp, e, n, -1)
+            i = _select(cand_c, False, gp, e, n, -1, -1.0)
         gs[GS_COARSE_I] = i
         if i >= 0:
             px, py, pz = cand_c[i, 0], cand_c[i, 1], cand_c[i, 2]
@@ -992,8 +1000,15 @@ def phase_begin(phase, t, est, gp, gs, cand_c, cand_f):
         n = dx * gp[G_N] + dy * gp[G_N + 1] + dz * gp[G_N + 2]
         i = -1
         if cand_f.shape[0] > 0:
-            i = _select(cand_f, True, gp, e, n, -1)
-        gs[GS_FINE_I] = i
+            i = _select(cand_f, True, gp, e, n, -1, gs[GS_COARSE_I])
+        # GS_FINE_I: index within the group (the selected coarse site's fine selection)
+        k = -1
+        if i >= 0:
+            k = 0
+            for j in range(i):
+                if cand_f[j, C_GROUP] == cand_f[i, C_GROUP]:
+                    k += 1
+        gs[GS_FINE_I] = k
         if i >= 0:
             px, py, pz = cand_f[i, 0], cand_f[i, 1], cand_f[i, 2]
         else:

@@ -164,7 +164,7 @@ METRIC_DESCRIPTIONS: dict[str, str] = {
     "slow_end_position_error_m": "horizontal miss of the engine cut-off point (4 m)",
     "slow_end_speed_mps": "speed at engine cut-off",
     "coarse_site_index": "index of the selected coarse candidate (-1: nominal site)",
-    "fine_site_index": "index of the selected fine candidate (-1: coarse site)",
+    "fine_site_index": "index of the selected fine candidate in the fine selection of the selected coarse site (-1: coarse site)",
     "nav_pos_err_m_touchdown": "filter position error norm at the last navigation sample (filter runs)",
     "nav_vel_err_mps_touchdown": "filter velocity error norm at the last navigation sample (filter runs)",
     "nav_3sigma_m": "3 x filter position sigma (root of the variance trace) at the last sample (filter runs)",
@@ -494,6 +494,10 @@ def prepare_context(cfg: Mapping, navigation: str = "perfect", srcs=None, terrai
     if terr is not None:
         safety = {"fine": _safety_settings(terr.fine, terr.fine_selection),
                   "coarse": _safety_settings(terr.coarse, terr.coarse_selection)}
+        # the fine DEM of each coarse candidate (index -> settings; 0 is "fine")
+        safety["fine_by_coarse"] = {k: (safety["fine"] if k == 0 else _safety_settings(d, sel))
+                                    for k, (d, sel) in enumerate(zip(terr.fine_dems, terr.fine_selections))
+                                    if d is not None}
     default = {s.name: bool(s.enabled) for s in srcs if s.kind == "mismatch"}
     ctx = DescentContext(cfg=dict(cfg), navigation=navigation, setup=setup, sources=srcs,
                          inject_zero_thrust_run=None if inject is None else int(inject),
@@ -765,9 +769,10 @@ def _map_xy(site, r_pa) -> tuple[float, float]:
     return float(x), float(y)
 
 
-def _terrain_safety(ctx: DescentContext, x: float, y: float) -> dict | None:
-    """Footprint slope, roughness and safety at a touchdown point on the true fine DEM (the
-    coarse one outside it or where the fine footprint is not evaluable).
+def _terrain_safety(ctx: DescentContext, x: float, y: float, coarse_index: int = 0) -> dict | None:
+    """Footprint slope, roughness and safety at a touchdown point on the true fine DEM of the
+    run's coarse site ``coarse_index`` (candidate 0's if that site has none; the coarse DEM
+    outside it or where the fine footprint is not evaluable).
 
     Same computation and criteria as :func:`lunarmc.terrain.hazard.evaluate_points` with
     the site selection's settings, calling its kernel directly: the DEMs' metric CRS was
@@ -776,8 +781,10 @@ def _terrain_safety(ctx: DescentContext, x: float, y: float) -> dict | None:
     from lunarmc.core import terrain as kt
 
     out = None
+    by = ctx.safety.get("fine_by_coarse") or {}
+    fine = by.get(int(coarse_index), ctx.safety.get("fine"))
     for key in ("fine", "coarse"):
-        s = ctx.safety.get(key)
+        s = fine if key == "fine" else ctx.safety.get(key)
         if s is None:
             continue
         b = s["bounds"]
@@ -843,7 +850,8 @@ def _metrics(ctx: DescentContext, res) -> dict:
             m["landing_miss_north_m"] = y - fy
             m["landing_error_m"] = math.hypot(x - fx, y - fy)
         speeds_ok = bool(e[kd.E_OK] == 1.0)
-        ts = _terrain_safety(ctx, x, y)
+        ci = int(gs[kd.GS_COARSE_I]) if ev[kd.PH_COARSE, kd.E_T0] > 0.0 else 0
+        ts = _terrain_safety(ctx, x, y, ci)
         if ts is None:
             m["safe_landing"] = speeds_ok
         else:

@@ -43,6 +43,7 @@ log = logging.getLogger(__name__)
 __all__ = ["DescentSetup", "DescentTerrain", "DescentResult", "build_setup", "simulate",
            "navigation_noise",
            "run_nominal", "descent_config", "terrain_for_descent", "candidates_array",
+           "fine_candidates_array", "fine_dem_for_candidate", "MAX_FINE_PER_COARSE_SITE",
            "optimal_reference", "TRAJECTORY_UNITS"]
 
 #: Units of the trajectory table columns (also written as Parquet field metadata).
@@ -87,12 +88,24 @@ def descent_config(cfg: Mapping) -> dict:
 
 
 # ============================================================================ terrain
+#: Most coarse candidates that get a fine DEM of their own (``terrain.fine_per_coarse_site``).
+MAX_FINE_PER_COARSE_SITE = 8
+
+
 @dataclass
 class DescentTerrain:
     """The two DEMs of the avoidance phases and their site selections.
 
     ``coarse``/``fine`` are :class:`lunarmc.terrain.Dem`; ``coarse_selection`` and
-    ``fine_selection`` are :class:`lunarmc.terrain.SiteSelection`.
+    ``fine_selection`` are :class:`lunarmc.terrain.SiteSelection`. ``fine`` and
+    ``fine_selection`` are those of coarse candidate 0 (the best coarse site).
+
+    ``fine_dems[k]`` / ``fine_selections[k]`` are the fine DEM (100 m view) around coarse
+    candidate ``k`` and its fine site selection (nadir = the coarse candidate), for
+    ``k < len(fine_dems)``; entry 0 is ``fine`` / ``fine_selection`` (the default when not
+    given), an entry may be None (no fine DEM for that candidate). Selections of
+    ``k >= 1`` keep their candidates and settings but not their per-pixel maps
+    (``maps = None``, ~50 MB each; :meth:`fine_selection_maps` recomputes them).
     """
 
     coarse: object
@@ -100,9 +113,97 @@ class DescentTerrain:
     coarse_selection: object
     fine_selection: object
     description: dict = field(default_factory=dict)
+    fine_dems: list | None = None
+    fine_selections: list | None = None
+
+    def __post_init__(self):
+        if self.fine_dems is None:
+            self.fine_dems = [self.fine]
+        if self.fine_selections is None:
+            self.fine_selections = [self.fine_selection]
+        if len(self.fine_dems) != len(self.fine_selections):
+            raise InputError(f"DescentTerrain: {len(self.fine_dems)} fine DEMs but "
+                             f"{len(self.fine_selections)} fine selections")
+        if len(self.fine_dems) == 0:
+            raise InputError("DescentTerrain.fine_dems: expected at least candidate 0's fine DEM")
+
+    def fine_for(self, coarse_index: int):
+        """``(dem, selection)`` of coarse candidate ``coarse_index``; ``(None, None)`` when it
+        has no fine DEM (index < 0 or beyond ``fine_dems``)."""
+        k = int(coarse_index)
+        if 0 <= k < len(self.fine_dems) and self.fine_dems[k] is not None:
+            return self.fine_dems[k], self.fine_selections[k]
+        return None, None
+
+    def run_fine(self, coarse_index: int):
+        """``(dem, selection)`` for a run that selected coarse candidate ``coarse_index``:
+        its own fine DEM, or candidate 0's when it has none (the terrain a run sees)."""
+        dem, sel = self.fine_for(coarse_index)
+        if dem is None:
+            return self.fine, self.fine_selection
+        return dem, sel
+
+    def fine_selection_maps(self, coarse_index: int):
+        """The fine selection of ``coarse_index`` with its per-pixel hazard maps (recomputed
+        with :func:`lunarmc.terrain.select_sites` and the same nadir if they were dropped);
+        None without a fine DEM."""
+        dem, sel = self.fine_for(coarse_index)
+        if dem is None or getattr(sel, "maps", None) is not None:
+            return sel
+        from lunarmc.terrain import select_sites
+
+        c = self.coarse_selection.candidates[int(coarse_index)]
+        return select_sites(dem, nadir_xy_m=(c.x_m, c.y_m))
 
 
-def terrain_for_descent(cfg: Mapping, site_lat_deg: float, site_lon_deg: float) -> DescentTerrain:
+def _fine_per_coarse_site(tcfg: Mapping) -> int:
+    v = tcfg.get("fine_per_coarse_site")
+    if v is None:
+        return MAX_FINE_PER_COARSE_SITE
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= MAX_FINE_PER_COARSE_SITE:
+        raise ConfigError("terrain.fine_per_coarse_site",
+                          f"expected an integer 1..{MAX_FINE_PER_COARSE_SITE} or null, got {v!r}")
+    return int(v)
+
+
+def fine_dem_for_candidate(coarse, candidate_xy_m, seed: int, k: int, like=None,
+                           coarse_is_float32: bool = False):
+    """Synthetic fine DEM around coarse candidate ``k >= 1`` (candidate 0's is the study's).
+
+    :func:`lunarmc.terrain.generate_fine_dem` on ``coarse`` with the heights rounded to
+    float32 (the precision of the GeoTIFF the terrain stage writes, so a job reading the
+    coarse DEM from file gets the same fine DEM bit for bit as one that generated it),
+    seed ``SeedSequence([seed, k])``, the shape and pixel of ``like`` (candidate 0's fine
+    DEM; default 1000 x 1000 px at 0.1 m), centred on the candidate (clamped so that the
+    window fits inside the coarse DEM, as :func:`generate_reference_pair` does).
+    ``coarse_is_float32``: the heights are float32 values already (skips the rounded copy).
+
+    Raises
+    ------
+    lunarmc.terrain.DemError
+        The window does not fit in the coarse DEM's valid data.
+    """
+    from lunarmc.terrain import generate_fine_dem
+
+    n_px, pixel_m = (like.shape, like.pixel_m) if like is not None else (1000, 0.1)
+    if like is not None and not pixel_m < coarse.pixel_m:
+        n_px, pixel_m = 1000, 0.1
+    nf = n_px if np.isscalar(n_px) else max(n_px)
+    cl, cb, cr, ct = coarse.bounds
+    half = 0.5 * nf * pixel_m + 10.0 * coarse.pixel_m
+    cx = min(max(float(candidate_xy_m[0]), cl + half), cr - half)
+    cy = min(max(float(candidate_xy_m[1]), cb + half), ct - half)
+    base = coarse if coarse_is_float32 else _float32_heights(coarse)
+    return generate_fine_dem(base, (cx, cy), np.random.SeedSequence([int(seed), int(k)]),
+                             n_px=n_px, pixel_m=pixel_m).dem
+
+
+def _float32_heights(dem):
+    return dem.with_heights(np.asarray(dem.heights, dtype=np.float32).astype(np.float64))
+
+
+def terrain_for_descent(cfg: Mapping, site_lat_deg: float, site_lon_deg: float,
+                        fine_per_coarse_site: int | None = None) -> DescentTerrain:
     """Build the coarse (2.4 km view) and fine (100 m view) DEMs and select the sites.
 
     Reads the optional ``terrain`` block: ``coarse_dem`` / ``fine_dem`` (paths of DEM files
@@ -112,16 +213,27 @@ def terrain_for_descent(cfg: Mapping, site_lat_deg: float, site_lon_deg: float) 
     px at 0.1 m). Sites come from :func:`lunarmc.terrain.select_sites`: on the coarse DEM
     with the nominal site as nadir, on the fine DEM with the best coarse site as nadir.
 
+    Each of the top ``K`` coarse candidates (``K = terrain.fine_per_coarse_site``, default
+    all, at most :data:`MAX_FINE_PER_COARSE_SITE`; the argument overrides the config)
+    gets its own fine DEM and fine selection (nadir = that candidate): candidate 0 the
+    ``fine_dem`` file or the synthetic DEM above (unchanged), candidates ``k >= 1`` a
+    synthetic one from :func:`fine_dem_for_candidate` (in memory; a candidate whose
+    window does not fit in the coarse DEM gets none). See :class:`DescentTerrain`.
+
     Raises
     ------
     lunarmc.terrain.DemError
         For an unreadable DEM or one that does not cover the site.
+    ConfigError
+        Bad ``terrain.fine_per_coarse_site``.
     """
     from lunarmc.config import resolve_path
-    from lunarmc.terrain import (generate_fine_dem, generate_reference_pair, read_dem,
+    from lunarmc.terrain import (DemError, generate_fine_dem, generate_reference_pair, read_dem,
                                  select_sites)
 
     tcfg = dict((cfg or {}).get("terrain") or {})
+    n_fine = _fine_per_coarse_site(tcfg if fine_per_coarse_site is None
+                                   else {"fine_per_coarse_site": fine_per_coarse_site})
     seed = tcfg.get("seed")
     seed = int(seed if seed is not None else (cfg.get("study") or {}).get("seed", 20261214))
     coarse_path = resolve_path(cfg, tcfg.get("coarse_dem"))
@@ -169,7 +281,32 @@ def terrain_for_descent(cfg: Mapping, site_lat_deg: float, site_lon_deg: float) 
         desc["fine"] = "synthetic fine DEM centred on the best coarse site"
     fine.require_covers(best.x_m, best.y_m, 10.0)
     fsel = select_sites(fine, nadir_xy_m=(best.x_m, best.y_m))
-    return DescentTerrain(coarse, fine, csel, fsel, desc)
+    fine_dems, fine_sels = [fine], [fsel]
+    n_k = min(n_fine, len(csel.candidates))
+    missing = []
+    base = _float32_heights(coarse) if n_k > 1 else None
+    for k in range(1, n_k):
+        ck = csel.candidates[k]
+        try:
+            dem_k = fine_dem_for_candidate(base, (ck.x_m, ck.y_m), seed, k, like=fine,
+                                           coarse_is_float32=True)
+            dem_k.require_covers(ck.x_m, ck.y_m, 10.0)
+        except DemError as exc:
+            log.warning("no fine DEM for coarse candidate %d: %s", k, exc)
+            fine_dems.append(None)
+            fine_sels.append(None)
+            missing.append(k)
+            continue
+        sel_k = select_sites(dem_k, nadir_xy_m=(ck.x_m, ck.y_m))
+        sel_k.maps = None      # memory: the runs need the candidates only
+        fine_dems.append(dem_k)
+        fine_sels.append(sel_k)
+    desc["fine_per_coarse_site"] = {
+        "coarse_candidates": len(csel.candidates), "with_fine_dem": n_k - len(missing),
+        "missing": missing,
+        "others": "candidates k >= 1: synthetic fine DEM centred on the candidate "
+                  "(lunarmc.descent.simulate.fine_dem_for_candidate, seed [terrain seed, k])"}
+    return DescentTerrain(coarse, fine, csel, fsel, desc, fine_dems, fine_sels)
 
 
 def _check_terrain(terrain: DescentTerrain) -> None:
@@ -180,16 +317,23 @@ def _check_terrain(terrain: DescentTerrain) -> None:
         raise InputError(f"{terrain.coarse.name}: no safe landing site on the coarse DEM")
     best = terrain.coarse_selection.candidates[0]
     terrain.fine.require_covers(best.x_m, best.y_m, 10.0)
+    if terrain.fine_dems[0] is not terrain.fine:
+        raise InputError("DescentTerrain: fine_dems[0] must be the fine DEM of coarse candidate 0")
+    if len(terrain.fine_dems) > len(terrain.coarse_selection.candidates):
+        raise InputError(f"DescentTerrain: {len(terrain.fine_dems)} fine DEMs for "
+                         f"{len(terrain.coarse_selection.candidates)} coarse candidates")
 
 
-def candidates_array(site: SiteFrame, selection, dem, elevation_m: float) -> np.ndarray:
+def candidates_array(site: SiteFrame, selection, dem, elevation_m: float,
+                     group: int = 0) -> np.ndarray:
     """Site candidates as the kernel array ``float64[K, N_CAND]``.
 
     Surface point = :meth:`SiteFrame.map_to_pa` of the candidate's map position and
     height (``height_m - elevation_m`` above the site surface radius); the kernel score is
     the selector's score without its diversion term, and the penalty per metre is the
     slope of that term (``weights.fuel * fuel(d) / fuel_ref / d``) so the kernel can re-rank
-    the candidates for the nadir point it actually reaches.
+    the candidates for the nadir point it actually reaches. Column ``C_GROUP`` is
+    ``group`` (fine candidates: the index of the coarse candidate they belong to).
     """
     cands = list(selection.candidates)
     out = np.zeros((len(cands), kd.N_CAND))
@@ -215,7 +359,17 @@ def candidates_array(site: SiteFrame, selection, dem, elevation_m: float) -> np.
         out[i, kd.C_Y] = c.y_m
         out[i, kd.C_SCORE] = c.score + pen * c.diversion_m
         out[i, kd.C_PEN] = pen
+        out[i, kd.C_GROUP] = float(group)
     return out
+
+
+def fine_candidates_array(site: SiteFrame, terrain: DescentTerrain, elevation_m: float) -> np.ndarray:
+    """The fine candidates of every coarse candidate with a fine DEM, concatenated in
+    coarse-candidate order, ``C_GROUP`` = the coarse index (``float64[K, N_CAND]``)."""
+    parts = [candidates_array(site, sel, dem, elevation_m, group=k)
+             for k, (dem, sel) in enumerate(zip(terrain.fine_dems, terrain.fine_selections))
+             if dem is not None]
+    return np.ascontiguousarray(np.concatenate(parts, axis=0)) if parts else np.zeros((0, kd.N_CAND))
 
 
 # ============================================================================= setup
@@ -332,7 +486,9 @@ def build_setup(cfg: Mapping, terrain: DescentTerrain | None | str = "auto",
     if terrain is not None:
         _check_terrain(terrain)
         cand_c = candidates_array(site, terrain.coarse_selection, terrain.coarse, site.elevation_m)
-        cand_f = candidates_array(site, terrain.fine_selection, terrain.fine, site.elevation_m)
+        for i in range(cand_c.shape[0]):
+            cand_c[i, kd.C_GROUP] = float(i)
+        cand_f = fine_candidates_array(site, terrain, site.elevation_m)
     else:
         cand_c = np.zeros((0, kd.N_CAND))
         cand_f = np.zeros((0, kd.N_CAND))
@@ -710,7 +866,7 @@ def _touchdown(setup: DescentSetup, result: DescentResult) -> dict:
     if setup.terrain is not None:
         from lunarmc.terrain import evaluate_point
 
-        dem = setup.terrain.fine
+        dem = setup.terrain.run_fine(int(result.gs[kd.GS_COARSE_I]))[0]
         b = dem.bounds
         if not (b[0] <= x <= b[2] and b[1] <= y <= b[3]):
             dem = setup.terrain.coarse
@@ -726,8 +882,9 @@ def _touchdown(setup: DescentSetup, result: DescentResult) -> dict:
 def _sites(setup: DescentSetup, result: DescentResult) -> dict:
     out = {}
     t = setup.terrain
-    for key, sel, idx in (("coarse", t.coarse_selection if t else None, int(result.gs[kd.GS_COARSE_I])),
-                          ("fine", t.fine_selection if t else None, int(result.gs[kd.GS_FINE_I]))):
+    ci = int(result.gs[kd.GS_COARSE_I])
+    for key, sel, idx in (("coarse", t.coarse_selection if t else None, ci),
+                          ("fine", t.fine_for(ci)[1] if t else None, int(result.gs[kd.GS_FINE_I]))):
         if sel is None or idx < 0 or idx >= len(sel.candidates):
             surf = result.gs[(kd.GS_COARSE if key == "coarse" else kd.GS_FINE):][:3]
             if np.linalg.norm(surf) == 0.0:

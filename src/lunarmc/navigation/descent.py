@@ -65,6 +65,9 @@ Filter design
 * The onboard site candidates are points of the onboard DEM: with a DEM height error
   ``e`` (onboard minus true) their radii are ``+ e``, and the free fall ends on the true
   ground (radius ``- e``). Without DEMs (``setup.terrain is None``) ``e`` is ignored.
+* The altimeter terrain (truth and onboard map) holds candidate 0's fine DEM until the
+  coarse site is selected, then the fine DEM of the selected coarse candidate
+  (``DescentTerrain.fine_dems``; candidate 0's if it has none), packed once per setup.
 
 Frames and outputs: errors are estimate minus truth in the site ENU frame (position;
 surface-relative velocity); the covariance is transformed with the same linear map
@@ -89,7 +92,8 @@ from lunarmc.core import navigation as kn
 from lunarmc.errors import ConfigError, InputError
 from lunarmc.navigation.sensors import (SPEC_SIGMAS, OnboardTerrain, SensorConfig, SensorErrors,
                                         accelerometer_increments, altimeter_measure,
-                                        pack_terrain, position_fix_measure, velocimeter_measure)
+                                        pack_terrain, position_fix_measure, velocimeter_measure,
+                                        with_fine_dem)
 
 __all__ = ["FilterConfig", "filter_config", "simulate_filtered", "run_nominal_filtered",
            "NAV_UNITS", "chi2_band", "ensemble_consistency", "plot_consistency", "DescentEKF",
@@ -251,6 +255,23 @@ class _NavContext:
     work_on: np.ndarray
     gravity_sigma_rtn_mps2: np.ndarray
     gravity_walk_psd: float
+    site: object = None
+    descent_terrain: object = None
+    by_coarse: dict = field(default_factory=dict)
+
+    def terrain_for(self, coarse_index: int) -> OnboardTerrain:
+        """The packed terrain of a run that selected coarse candidate ``coarse_index``: the
+        fine DEM of that candidate (packed on first use, cached), candidate 0's if it has none."""
+        k = int(coarse_index)
+        t = self.descent_terrain
+        if k <= 0 or t is None:
+            return self.terrain
+        got = self.by_coarse.get(k)
+        if got is None:
+            dem, _ = t.fine_for(k)
+            got = self.terrain if dem is None else with_fine_dem(self.terrain, self.site, dem)
+            self.by_coarse[k] = got
+        return got
 
 
 def _gravity_budget(setup) -> tuple[np.ndarray, float]:
@@ -294,7 +315,7 @@ def _context(setup) -> _NavContext:
     terr = pack_terrain(setup.site, setup.terrain)
     sig, walk = _gravity_budget(setup)
     value = _NavContext(terr, setup.onboard.force_arrays, make_work(setup.onboard.force_arrays),
-                        sig, walk)
+                        sig, walk, setup.site, setup.terrain)
     setup._nav_context = (id(setup.terrain), value)
     return value
 
@@ -643,6 +664,10 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
             est[:6] = kf.x[:6]
             est[6] = y[6]
             kd.phase_begin(phase, t, est, gp, gs, cand_c, cand_f)
+            if phase == kd.PH_COARSE:
+                # the true terrain (and the onboard map) near the selected coarse site is
+                # that site's fine DEM
+                terr = ctx.terrain_for(int(gs[kd.GS_COARSE_I]))
             if phase == kd.PH_FREEFALL:
                 gs[kd.GS_RSURF] -= e_dem      # the true ground under the onboard site point
             ev[phase, kd.E_T0] = t

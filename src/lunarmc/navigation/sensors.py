@@ -53,7 +53,7 @@ from lunarmc.core import descent as kd
 from lunarmc.core import navigation as kn
 from lunarmc.errors import ConfigError, InputError
 
-__all__ = ["SensorErrors", "SensorConfig", "OnboardTerrain", "pack_terrain",
+__all__ = ["SensorErrors", "SensorConfig", "OnboardTerrain", "pack_terrain", "with_fine_dem",
            "accelerometer_increments", "altimeter_measure", "velocimeter_measure",
            "position_fix_measure", "SPEC_SIGMAS"]
 
@@ -363,6 +363,28 @@ def pack_terrain(site, terrain=None, max_range_m: float = 20000.0) -> OnboardTer
                 grid_c = g
             stats[key] = _dem_stats(dem, scale, site.elevation_m)
     return OnboardTerrain(grid_f, grid_c, tpar, stats)
+
+
+def with_fine_dem(onboard: OnboardTerrain, site, dem) -> OnboardTerrain:
+    """``onboard`` with its fine DEM replaced by ``dem`` (the fine DEM of another coarse
+    candidate, :class:`lunarmc.descent.simulate.DescentTerrain` ``fine_dems``).
+
+    The coarse grid, its statistics and the sphere parameters are shared with ``onboard``
+    (not copied); ``tpar`` is a copy with the fine block repacked as :func:`pack_terrain`
+    packs it. ``dem`` None: the fine DEM is removed (sphere + coarse DEM only).
+    """
+    tpar = onboard.tpar.copy()
+    stats = dict(onboard.stats)
+    tpar[kn.TP_FINE:kn.TP_FINE + kn.NTP_DEM] = 0.0
+    stats.pop("fine", None)
+    grid_f = np.zeros((2, 2))
+    if dem is not None:
+        if dem.is_geographic:
+            raise InputError(f"{dem.name}: the altimeter needs a metric map DEM")
+        scale = site.r_site_m / site.map_sphere_m
+        grid_f = _pack_dem(tpar, kn.TP_FINE, dem, scale)
+        stats["fine"] = _dem_stats(dem, scale, site.elevation_m)
+    return OnboardTerrain(grid_f, onboard.grid_c, tpar, stats)
 
 
 # ====================================================================== accelerometer

@@ -116,7 +116,10 @@ def _fly(cfg: Mapping, mission: str, run: int | None, scenario: str | None) -> t
 
 
 def descent_run_kwargs(cfg: Mapping, run: int, scenario: str | None = None) -> dict:
-    """record_descent arguments for Monte Carlo run ``run``, re-flown from its seed."""
+    """record_descent arguments for Monte Carlo run ``run``, re-flown from its seed.
+
+    The fine terrain (mesh and hazard maps) is the fine DEM of the run's selected coarse
+    site (:meth:`lunarmc.descent.simulate.DescentTerrain.run_fine`)."""
     from lunarmc.descent.montecarlo import cached_setup
 
     def hazard_arrays_from_selection(sel):
@@ -130,9 +133,15 @@ def descent_run_kwargs(cfg: Mapping, run: int, scenario: str | None = None) -> d
     t = setup.terrain
     terrain = None
     if t is not None:
-        terrain = {"coarse": t.coarse, "fine": t.fine,
+        # the fine DEM of the run's coarse site (candidate 0's if that site has none)
+        ci = (res.get("metrics") or {}).get("coarse_site_index")
+        ci = int(ci) if ci is not None and ci == ci else 0
+        if t.fine_for(ci)[0] is None:
+            ci = 0
+        fine_sel = t.fine_selection_maps(ci)
+        terrain = {"coarse": t.coarse, "fine": t.fine_for(ci)[0],
                    "hazard_coarse": hazard_arrays_from_selection(t.coarse_selection),
-                   "hazard_fine": hazard_arrays_from_selection(t.fine_selection)}
+                   "hazard_fine": hazard_arrays_from_selection(fine_sel)}
     nav_cols = [c for c in series.columns if c.startswith(("err_", "sigma_", "cov_"))]
     nav = series[["t_s", *nav_cols]].dropna() if nav_cols else None
     return {"traj_df": series, "events": res.get("events"), "terrain": terrain,

@@ -13,13 +13,26 @@ from typing import Mapping
 
 
 def run_terrain(cfg: Mapping, out_dir: Path) -> dict:
-    """Write ``dem_2400m.tif``, ``dem_100m.tif``, ``hazard_2400m.tif``, ``hazard_100m.tif`` and ``sites.json``."""
+    """Write ``dem_2400m.tif``, ``dem_100m.tif``, ``hazard_2400m.tif``, ``hazard_100m.tif`` and ``sites.json``.
+
+    ``dem_100m.tif`` / ``hazard_100m.tif`` are the fine DEM of coarse candidate 0. The fine
+    DEMs of the other coarse candidates (``terrain.fine_per_coarse_site``) are not written:
+    every job that reads these files generates them in memory from ``dem_2400m.tif``
+    (:func:`lunarmc.descent.simulate.fine_dem_for_candidate`, deterministic), so they are
+    not built here either.
+    """
     from lunarmc.descent.simulate import terrain_for_descent
     from lunarmc.terrain import write_hazard_geotiff
     from lunarmc.terrain.dem import write_dem_geotiff
 
     site = cfg["descent"]["site"]
-    t = terrain_for_descent(cfg, float(site["lat_deg"]), float(site["lon_deg"]))
+    t = terrain_for_descent(cfg, float(site["lat_deg"]), float(site["lon_deg"]),
+                            fine_per_coarse_site=1)
+    t.description["fine_per_coarse_site"] = {
+        "written": "coarse candidate 0 only (dem_100m.tif)",
+        "configured": (cfg.get("terrain") or {}).get("fine_per_coarse_site"),
+        "others": "generated in memory from dem_2400m.tif by each job that reads it "
+                  "(lunarmc.descent.simulate.fine_dem_for_candidate, seed [terrain seed, k])"}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_dem_geotiff(out / "dem_2400m.tif", t.coarse)
