@@ -30,6 +30,7 @@ class _Sc:
 @pytest.fixture(scope="module")
 def setup():
     cfg = load_config("config/default.yaml")
+    cfg["rendezvous"]["finite"]["monte_carlo"] = False  # these tests pin the impulsive truth
     return cfg, M.prepare(cfg, _Sc()), M.sources(cfg)
 
 
@@ -221,3 +222,26 @@ def test_same_run_same_metrics(setup):
         v1, v2 = r1[col], r2[col]
         assert (v1 == v2) or (isinstance(v1, float) and math.isnan(v1) and math.isnan(v2)), col
     assert r1["status"] == "ok"
+
+
+def test_aim_time_window_from_the_tracking_pass(setup):
+    """rendezvous.md: the aim time must fall in [T + 64, T + 83] min of its tracking pass. The
+    window of `aim_ok` comes from the nominal aim's pass (station geometry): 19 min wide, its
+    ends 64 and 83 min after that pass's AOS, the nominal aim inside it; checked against
+    direct visibility 5 s either side of the AOS (the pass search of windows.aim_pass bisects
+    to well below a second)."""
+    from lunarmc.rendezvous import windows as win
+
+    _cfg, ctx, _srcs = setup
+    lo, hi = ctx.aim_time_window_s
+    ap = ctx.aim_pass
+    assert ap["visible"] and hi - lo == pytest.approx(19 * 60.0, abs=1e-6)
+    assert lo < 0.0 < hi  # the nominal aim time is in its window
+    fl = ctx.nominal.solution.flight
+    assert (fl.t_f + lo - ap["t_aos"]) / 60.0 == pytest.approx(64.0, abs=1e-9)
+    st = ctx.windows["stations"]
+    for dt, expect in ((5.0, True), (-5.0, False)):
+        x, _ = ctx.plan_backend.coast(fl.t_f, fl.x_f, ap["t_aos"] + dt)
+        v, _ = win.visible(np.array([ap["t_aos"] + dt]), x[None, :3], st, ctx.table,
+                           float(ctx.windows["elevation_mask_deg"]), ctx.r_moon_m)
+        assert bool(v[0]) == expect

@@ -63,7 +63,7 @@ class RendezvousObserver:
         """
 
     def maneuver(self, k: int, t_s: float, dv_exec_mci_mps: np.ndarray, dv_cmd_mci_mps: np.ndarray) -> None:
-        """Maneuver ``k`` (0-based) was executed (impulsive) at mission time ``t_s``.
+        """Maneuver ``k`` (0-based) was executed at mission time ``t_s`` (the impulse, or the delta-v centroid of the finite burn).
 
         Parameters
         ----------

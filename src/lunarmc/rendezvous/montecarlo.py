@@ -38,16 +38,38 @@ Interface of :mod:`lunarmc.mc.runner` (``METRICS``, ``STATISTICS``, ``sources``,
    cross-track miss (RTN of the aim state), time miss ``-du / u_dot`` (as in ``plan.json``),
    element misses; total delta-v; the tracking-window check of every burn (slew + burn
    inside the window with the configured AOS/LOS margins, burn durations from the executed
-   delta-v and the true mass; windows from ``rendezvous.windows``).
+   delta-v and the true mass, or the flown burns with finite burns; windows from
+   ``rendezvous.windows``).
 
 Models: the truth model is ``gravity.truth`` / ``forces.truth`` after the model-mismatch
 switches of the run (:func:`lunarmc.mc.dispersions.apply_mismatches`), propagated once per
 run by DOP853 (``rtol 1e-11``); the onboard model (OD prediction and re-planning) is
-``gravity.onboard`` / ``forces.onboard`` (default degree 8 with the Earth). Maneuvers are
-impulsive on both sides: the finite-burn losses the planner reports (``plan.json``
-``finite_burns``, ~0.17 m/s for the default maneuver 4) are left out, consistently in the
-truth and the re-planning, so they do not bias the dispersions. The point-mascon
+``gravity.onboard`` / ``forces.onboard`` (default degree 8 with the Earth). The point-mascon
 dispersions are not supported (``forces.truth.mascons`` must be off).
+
+Finite burns (``rendezvous.finite.monte_carlo``, default true): the truth flies maneuver k
+as the plan's finite-burn timeline (:class:`lunarmc.rendezvous.finite.FiniteBurnModel`:
+main engines, then the trim engines for the last ``trim_dv_mps``), timed so that its
+delta-v centroid (:meth:`~lunarmc.rendezvous.finite.FiniteBurnModel.impulse_centroid`) falls
+on the impulse time t_k - ignition advanced as operations time a burn planned as an
+impulse; centring the burn in time instead (the spec's timeline convention, which the plan's
+finite-burn re-convergence uses) would be, to first order, the impulse ~5 s early, a 6.7 km
+along-track miss of the nominal at the aim - with thrust fixed in MCI along the *executed*
+delta-v (commanded with the run's scale, bias and pointing errors), delivering its
+magnitude as ideal delta-v ``ve ln(m0/m1)``, the mass falling at ``|T| / ve`` from the run's
+true mass (:meth:`_Run.finite_burn`): the truth coast stops at the burn start, the thrust
+arc is integrated by RK4 (steps <= ``rendezvous.finite.step_s``, default 1 s; agreement with
+DOP853 rtol 1e-11 better than 1e-9 m) on the run's truth force arrays, the coast goes on
+from the burn end. The series epochs inside a burn are recorded from the thrust arc (the
+series keeps the impulsive run's epochs; with the filter, their navigation records are
+the filter's impulsive prediction); the tracking data inside a burn are not processed
+(edited out, as operations do). The ground keeps an *impulsive* model of every burn: the
+filter applies the commanded impulse at t_k (``maneuver`` with its execution covariance)
+and the re-planning flies impulses; what remains is the second-order finite-burn effect
+(thrust fixed in inertial space while the local frame turns, gravity over the burn): the
+nominal run, all errors off, misses the aim by ~22 m along-track (maneuver 4's effect,
+which no later re-plan corrects). ``false`` flies impulses at
+t_k (the truth of the earlier releases, bit for bit).
 
 Outputs per run: ``metrics`` (:data:`METRICS`; OD metrics at the data cutoff before each
 maneuver: ``od_pos_err_m_before_mk`` = |estimate - truth| of the position,
@@ -55,12 +77,17 @@ maneuver: ``od_pos_err_m_before_mk`` = |estimate - truth| of the position,
 ``od_nis_mean`` = sum NIS / sum dof; NaN / 0 with perfect navigation), ``series`` every
 300 s (``t_s`` s after insertion; ``x/y/z_mci_m``; ``radial_m``, ``along_m``, ``cross_m`` of
 the ascender in the orbiter's LVLH; ``err_<k>`` / ``sigma_<k>`` (1-sigma) of the OD in the
-vehicle's RTN and ``nees``, NaN with perfect navigation) and ``events`` (``maneuver_k`` with
-the executed ``dv_mps`` and commanded ``dv_cmd_mps``; ``aim_point``).
+vehicle's RTN and ``nees``, NaN with perfect navigation) and ``events`` (``maneuver_k`` at
+the impulse time with the executed ``dv_mps`` and commanded ``dv_cmd_mps``, and with finite
+burns ``t_start_s`` / ``t_end_s`` (mission time), ``burn_s`` and the true
+``mass_start_kg`` / ``mass_end_kg``; ``aim_point``). With ``keep_details``, finite runs also
+return ``details["burns"]`` (per burn: start / end times, states and masses, the
+thrust-free state at t_k, the thrust direction, the phase durations).
 
 Throughput (one core, default config: truth degree 50 + Sun, Jupiter, SRP, relativity,
 tide, drag; onboard degree 8 + Earth; 60 s tracking): ~8 runs/s with perfect navigation,
-~3.5 runs/s with the filter (truth 0.1 s, OD 0.15 s, re-planning 0.03 s per run).
+~3.5 runs/s with the filter (truth 0.1 s, OD 0.15 s, re-planning 0.03 s per run), impulsive
+truth; finite burns add the thrust arcs (~145 RK4 steps per run).
 
 Watching a run while it flies: :func:`simulate_run` (and :func:`run_one`) take an optional
 ``observer`` (:class:`lunarmc.rendezvous.live.RendezvousObserver`) told of every truth
@@ -69,7 +96,8 @@ segment's samples, re-plan, burn and the end of the run; without one nothing cha
 A run fails (a row with ``status = failed``, never an exception) with reason
 ``crash`` (osculating perilune below the surface after a maneuver), ``numerical_failure``
 (propagation or re-planning failure, non-convergence) or ``constraint_missed`` (escape
-orbit, a re-planned maneuver before its data cutoff, an absurd re-planned delta-v).
+orbit, a re-planned maneuver (or, finite, its burn start) before its data cutoff, an
+absurd re-planned delta-v).
 """
 
 from __future__ import annotations
@@ -129,7 +157,10 @@ STATISTICS = {"success": ["window_ok", "aim_ok"], "ellipses": {"aim_miss": ("aim
 
 #: Along-track tolerance of the aim point, m (rendezvous.md: error shooting +/- 6.4 km).
 AIM_ALONG_TOL_M = 6.4e3
-#: Aim time window relative to the nominal, s: [T + 64, T + 83] min around T + 74 min.
+#: Aim time window relative to the nominal aim time, s, when the station geometry gives no
+#: pass at the aim: [T + 64, T + 83] min around T + 74 min. With a pass (the default), the
+#: window is [AOS + 64, AOS + 83] min of the nominal aim's tracking pass
+#: (:attr:`RendezvousContext.aim_time_window_s`, :func:`lunarmc.rendezvous.windows.aim_pass`).
 AIM_TIME_WINDOW_S = (-600.0, 540.0)
 
 #: Re-planning before maneuver k (0-based index 1, 2, 3 = m2, m3, m4): design variables
@@ -324,6 +355,8 @@ class RendezvousContext:
     series_every: int
     insertion_jac: np.ndarray
     windows: dict
+    aim_time_window_s: tuple = AIM_TIME_WINDOW_S
+    aim_pass: dict | None = None
     truth_cache: dict = field(default_factory=dict)
     prepare_s: float = 0.0
 
@@ -426,8 +459,25 @@ def prepare_context(cfg: Mapping, navigation: str = "perfect", srcs=None, u_deg=
         st_v_e=np.ascontiguousarray(grid.st_v_mci_mps.transpose(1, 0, 2)), tracking=tr, od=od,
         orbiter_r=orb_r, orbiter_v=orb_v, series_every=every, insertion_jac=_insertion_jacobian(sc),
         windows=dict(r["windows"]))
+    ctx.aim_pass, ctx.aim_time_window_s = _aim_time_window(ctx)
     ctx.prepare_s = time.perf_counter() - t_start
     return ctx
+
+
+def _aim_time_window(ctx):
+    """The nominal aim's tracking pass and the aim-time window it gives, s after ``t_f``:
+    ``[AOS + 64 min, AOS + 83 min] - t_f`` (rendezvous.md); :data:`AIM_TIME_WINDOW_S` if no
+    station sees the nominal aim point."""
+    from lunarmc.rendezvous import windows as win
+
+    fl = ctx.nominal.solution.flight
+    w = ctx.windows
+    ap = win.aim_pass(float(fl.t_f), fl.x_f, ctx.mu, w["stations"], ctx.table, float(w["elevation_mask_deg"]),
+                      ctx.r_moon_m)
+    if not ap["visible"]:
+        return ap, AIM_TIME_WINDOW_S
+    lo, hi = win.AIM_AFTER_AOS_MIN
+    return ap, (ap["t_aos"] + 60.0 * lo - float(fl.t_f), ap["t_aos"] + 60.0 * hi - float(fl.t_f))
 
 
 _CONTEXTS: dict = {}
@@ -823,6 +873,112 @@ class _Run:
         self.x[3:] += dv_exec_mci
         self.arc += 1
 
+    def _coast(self, t_a, x_a, t_b, mass_kg):
+        """Thrust-free truth state at ``t_b`` from ``(t_a, x_a)`` (DOP853, truth tolerances)."""
+        from lunarmc.core import integrators as ci
+        from lunarmc.integrate import IntegrationError
+
+        if t_b == t_a:
+            return np.array(x_a, float)
+        t, y, _, status = ci.dop853_propagate(float(t_a), np.ascontiguousarray(x_a, dtype=np.float64), float(t_b),
+                                              TRUTH_RTOL, TRUTH_ATOL, 0.0, 10_000_000, float(mass_kg), self.fa,
+                                              self.work, np.zeros(0), np.zeros((0, 7)), 0.0)
+        if status < 0:
+            raise IntegrationError(f"truth propagation failed at t = {t:.3f} (status {status})")
+        return np.array(y, float)
+
+    def _record_burn_samples(self, t_out, Y):
+        """Series samples (and navigation records, observer segment) at in-burn epochs."""
+        if not t_out.size:
+            return
+        n_nav0 = len(self.nav_rec)
+        self.rec_t.append(t_out)
+        self.rec_x.append(Y[:, :3].copy())
+        self.rec_v.append(Y[:, 3:6].copy())
+        od = self.od
+        if od is not None:
+            q = self.q_arcs[self.arc]
+            for j in range(t_out.size):
+                od.predict(float(t_out[j]), q)  # no tracking data inside a burn
+                P = od.P_rv
+                self.nav_rec.append((float(t_out[j]), od.x_mci - Y[j, :6], np.sqrt(np.diag(P)), P))
+        if self.obs is not None:
+            self._notify(n_nav0)
+
+    def finite_burn(self, t_k: float, dv_exec_mci, model, at_impulse=None) -> dict:
+        """Fly a maneuver as a finite burn whose delta-v centroid is the impulse time ``t_k``.
+
+        The truth coasts (:meth:`segment`) to the burn start ``t_k - c`` (``c`` =
+        :meth:`FiniteBurnModel.impulse_centroid` of ``|dv_exec_mci|`` from the current true
+        mass: the delta-v centroid of the burn falls on ``t_k``),
+        then :func:`lunarmc.rendezvous.finite.thrust_arc_sampled` integrates the thrust arc on
+        the run's truth force arrays (RK4, steps <= ``model.step_s``), thrust fixed in MCI
+        along ``dv_exec_mci``, delivering ``|dv_exec_mci|`` of ideal delta-v; the true mass
+        at the end is the burn's. The series epochs inside the burn (decimated grid epochs
+        in ``(t_start, t_end]``) are recorded from the thrust arc and told to the observer
+        as a segment (those before ``t_k`` before ``at_impulse``, the others after). The
+        filter keeps its impulsive model: no tracking data is processed inside the burn;
+        it is predicted to the in-burn series epochs before ``t_k`` (navigation records),
+        to ``t_k``, then ``at_impulse()`` is called (the caller applies the commanded
+        impulse to the filter and tells the observer of the maneuver), then the filter is
+        predicted to the in-burn epochs after ``t_k``. The caller checks that the burn
+        starts after the current time.
+
+        Returns
+        -------
+        dict
+            ``t_start``, ``t_end`` (TDB s), ``burn_s``, ``main_s``, ``trim_s`` (durations of
+            the burn and its phases, s), ``mass_start_kg``, ``mass_end_kg``, ``x_start``,
+            ``x_end`` (MCI states at the burn start / end), ``x_pre`` (thrust-free truth
+            state at ``t_k``: the impulse point of the pre-burn coast), ``dir_mci`` (unit
+            thrust direction).
+        """
+        from lunarmc.rendezvous.finite import thrust_arc_sampled
+
+        ctx = self.ctx
+        dv = np.asarray(dv_exec_mci, dtype=np.float64)
+        mag = float(np.linalg.norm(dv))
+        if mag == 0.0:  # nothing to fly: the impulsive bookkeeping
+            self.segment(t_k)
+            if at_impulse is not None:
+                at_impulse()
+            self.arc += 1
+            x = self.x.copy()
+            return {"t_start": float(t_k), "t_end": float(t_k), "burn_s": 0.0, "main_s": 0.0, "trim_s": 0.0,
+                    "mass_start_kg": self.mass, "mass_end_kg": self.mass,
+                    "x_start": x, "x_end": x.copy(), "x_pre": x.copy(), "dir_mci": np.zeros(3)}
+        t_main, t_trim = model.phases(mag, self.mass)
+        t_s = float(t_k) - model.impulse_centroid(mag, self.mass)  # delta-v centroid on t_k
+        self.segment(t_s)
+        x_s, m_s = self.x.copy(), self.mass
+        x_pre = self._coast(t_s, x_s, float(t_k), m_s)
+        t_e_nom = t_s + (t_main + t_trim)  # as thrust_arc_sampled
+        g = ctx.grid
+        i0, i1 = g.index_range(t_s, t_e_nom)
+        idx = np.arange(i0, i1)
+        idx = idx[idx % ctx.series_every == 0]
+        t_out = np.ascontiguousarray(g.t_tdb_s[idx])
+        d = dv / mag
+        t_e, x_e, m_e, Y = thrust_arc_sampled(self.fa, self.work, t_s, x_s, m_s, d, model, mag, t_out)
+        pre = t_out < float(t_k)
+        self._record_burn_samples(t_out[pre], Y[pre])
+        if self.od is not None:
+            self.od.predict(float(t_k), self.q_arcs[self.arc])
+        if at_impulse is not None:
+            at_impulse()
+        self.arc += 1
+        self._record_burn_samples(t_out[~pre], Y[~pre])
+        self.t, self.x, self.mass = float(t_e), np.array(x_e, float), float(m_e)
+        return {"t_start": t_s, "t_end": float(t_e), "burn_s": t_main + t_trim, "main_s": t_main, "trim_s": t_trim,
+                "mass_start_kg": m_s, "mass_end_kg": float(m_e), "x_start": x_s, "x_end": self.x.copy(),
+                "x_pre": x_pre, "dir_mci": d}
+
+
+def _finite_truth(ctx) -> bool:
+    """``rendezvous.finite.monte_carlo`` (default true): the truth flies finite burns."""
+    fin = ctx.scenario.r.get("finite") or {}
+    return bool(fin.get("monte_carlo", True))
+
 
 def _perilune_radius(x, mu):
     r = x[:3]
@@ -956,6 +1112,11 @@ def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
                                       settings=ctx.od, mass_kg=mass0_nom)
     run = _Run(ctx, fa_t, q_arcs, mass, x0, od, errors)
     run.obs = obs
+    fin_mc = _finite_truth(ctx)
+    fin_model = nom.scenario.finite
+    t_post = np.zeros(4)  # epoch of x_post_t: impulse time (impulsive) or burn end (finite)
+    t_burn = np.zeros((4, 2))
+    burns: list = []
     metrics: dict = {}
     events: list = []
     u_plan = nom.u_rad.copy()
@@ -981,7 +1142,8 @@ def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
         # maneuver 1 as planned
         for k in range(4):
             if k == 0:
-                run.segment(float(t_plan[0]))
+                if not fin_mc:
+                    run.segment(float(t_plan[0]))
                 dv_cmd = nom.dv_mci[0].copy()
                 rows_cmd = rtn_rows(nom.solution.flight.x_pre[0])
                 t_k = float(t_plan[0])
@@ -1006,7 +1168,7 @@ def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
                 # unwrapped u of the navigated state, from the previous maneuver's predicted orbit
                 from lunarmc.rendezvous.windows import u_at_time
 
-                U_ref = u_at_time(t_exec[k - 1], x_post_t[k - 1], U_post_t[k - 1], run.t, mu)
+                U_ref = u_at_time(t_post[k - 1], x_post_t[k - 1], U_post_t[k - 1], run.t, mu)
                 U_nav = _u_unwrapped(x_nav, mu, U_ref)
                 try:
                     rp = replan(ctx, k, run.t, x_nav, U_nav, est_mass, u_plan, dv_plan)
@@ -1028,21 +1190,50 @@ def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
                                    metrics, events, series())
                 dv_cmd = fl["dv_mci"][0].copy()
                 rows_cmd = rtn_rows(fl["x_pre"][0])
-                run.segment(t_k)
+                if not fin_mc:
+                    run.segment(t_k)
             # execute maneuver k in the truth
-            x_pre = run.x.copy()
             dv_e = _executed(dv_cmd, rows_cmd, scale[k], bias[k], point[k])
             t_exec[k] = t_k
-            x_pre_t[k] = x_pre
-            m_pre[k] = run.mass
             U_ref = TWO_PI * (int(prob.revs[k]) - 1) + float(u_plan[k])
-            U_pre_t[k] = _u_unwrapped(x_pre, mu, U_ref)
-            run.burn(dv_e)
-            dv_exec[k] = dv_e
-            events.append({"t_s": t_k - ctx.t0, "event": f"maneuver_{k + 1}", "dv_mps": float(np.linalg.norm(dv_e)),
-                           "dv_cmd_mps": float(np.linalg.norm(dv_cmd))})
-            if obs is not None:
-                obs.maneuver(k, t_k - ctx.t0, np.array(dv_e, float), np.array(dv_cmd, float))
+            if fin_mc:
+                mag_e = float(np.linalg.norm(dv_e))
+                if mag_e > 0.0 and t_k - fin_model.impulse_centroid(mag_e, run.mass) <= run.t:
+                    return _failed("constraint_missed", f"burn {k + 1} would start at or before its data cutoff",
+                                   metrics, events, series())
+                Q_exec = (execution_covariance(dv_cmd, rows_cmd, s_scale[k], s_bias[k], s_point[k])
+                          if od is not None else None)
+
+                def at_impulse(k=k, t_k=t_k, dv_e=dv_e, dv_cmd=dv_cmd, Q_exec=Q_exec):
+                    if od is not None:  # the ground's impulsive model of the burn
+                        od.maneuver(dv_cmd, Q_exec)
+                    if obs is not None:
+                        obs.maneuver(k, t_k - ctx.t0, np.array(dv_e, float), np.array(dv_cmd, float))
+
+                b = run.finite_burn(t_k, dv_e, fin_model, at_impulse)
+                burns.append(b)
+                x_pre_t[k] = b["x_pre"]
+                m_pre[k] = b["mass_start_kg"]
+                U_pre_t[k] = _u_unwrapped(b["x_pre"], mu, U_ref)
+                t_post[k] = b["t_end"]
+                t_burn[k] = (b["t_start"], b["t_end"])
+                dv_exec[k] = dv_e
+                events.append({"t_s": t_k - ctx.t0, "event": f"maneuver_{k + 1}", "dv_mps": mag_e,
+                               "dv_cmd_mps": float(np.linalg.norm(dv_cmd)), "t_start_s": b["t_start"] - ctx.t0,
+                               "t_end_s": b["t_end"] - ctx.t0, "burn_s": b["burn_s"],
+                               "mass_start_kg": b["mass_start_kg"], "mass_end_kg": b["mass_end_kg"]})
+            else:
+                x_pre = run.x.copy()
+                x_pre_t[k] = x_pre
+                m_pre[k] = run.mass
+                U_pre_t[k] = _u_unwrapped(x_pre, mu, U_ref)
+                t_post[k] = t_k
+                run.burn(dv_e)
+                dv_exec[k] = dv_e
+                events.append({"t_s": t_k - ctx.t0, "event": f"maneuver_{k + 1}",
+                               "dv_mps": float(np.linalg.norm(dv_e)), "dv_cmd_mps": float(np.linalg.norm(dv_cmd))})
+                if obs is not None:
+                    obs.maneuver(k, t_k - ctx.t0, np.array(dv_e, float), np.array(dv_cmd, float))
             rp_ = _perilune_radius(run.x, mu)
             if not math.isfinite(rp_):
                 return _failed("constraint_missed", f"escape (hyperbolic) orbit after maneuver {k + 1}", metrics,
@@ -1052,9 +1243,10 @@ def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
                                         f"after maneuver {k + 1}", metrics, events, series())
             x_post_t[k] = run.x.copy()
             U_post_t[k] = _u_unwrapped(run.x, mu, U_pre_t[k])
-            run.mass *= math.exp(-float(np.linalg.norm(dv_e)) / float(prob.ve_mps))
+            if not fin_mc:  # (finite: the burn's mass; the filter got the impulse at t_k)
+                run.mass *= math.exp(-float(np.linalg.norm(dv_e)) / float(prob.ve_mps))
             est_mass *= math.exp(-float(np.linalg.norm(dv_cmd)) / float(prob.ve_mps))
-            if od is not None:
+            if od is not None and not fin_mc:
                 od.maneuver(dv_cmd, execution_covariance(dv_cmd, rows_cmd, s_scale[k], s_bias[k], s_point[k]))
         run.segment(ctx.t_f)
     except (ValueError, RuntimeError, FloatingPointError) as exc:
@@ -1065,7 +1257,7 @@ def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
 
     E4 = elements_mce(x_post_t[3], mu)
     E4[5] = U_post_t[3]
-    lam = u_to_lambda(E4) + mean_motion(E4[0], mu) * (ctx.t_f - t_exec[3])
+    lam = u_to_lambda(E4) + mean_motion(E4[0], mu) * (ctx.t_f - t_post[3])
     U_pred = float(lambda_to_u(E4[0], E4[1], E4[2], lam))
     E_f = elements_mce(x_f, mu)
     E_f[5] = U_pred + float(wrap_pi(E_f[5] - U_pred))
@@ -1076,10 +1268,11 @@ def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
     metrics["total_dv_mps"] = float(mags.sum())
     metrics["extra_dv_mps"] = float(mags.sum() - nom.total_dv_mps)
     metrics["replan_iterations"] = float(iters)
-    ok_w, min_margin, viol = _window_check(ctx, t_exec, x_pre_t, x_post_t, dv_exec, U_pre_t, U_post_t, m_pre, x_f, E_f)
+    ok_w, min_margin, viol = _window_check(ctx, t_exec, x_pre_t, x_post_t, dv_exec, U_pre_t, U_post_t, m_pre, x_f, E_f,
+                                           t_burn if fin_mc else None)
     metrics["window_ok"] = bool(ok_w)
     metrics["window_min_margin_s"] = float(min_margin)
-    lo, hi = AIM_TIME_WINDOW_S
+    lo, hi = ctx.aim_time_window_s
     metrics["aim_ok"] = bool(abs(metrics["aim_along_m"]) <= AIM_ALONG_TOL_M and lo <= metrics["aim_time_s"] <= hi)
     if od is not None:
         nis = np.array([(v, dof) for _, v, dof in od.nis])
@@ -1092,20 +1285,32 @@ def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
         res["details"] = {"od": od_sol, "plans": plans, "nav_records": run.nav_rec,
                           "t_exec": t_exec.tolist(), "dv_exec_mci": dv_exec.tolist(), "window_violations": viol,
                           "nis": list(od.nis) if od is not None else []}
+        if fin_mc:
+            res["details"]["burns"] = burns
     return res
 
 
-def _window_check(ctx, t_exec, x_pre, x_post, dv_exec, U_pre, U_post, m_pre, x_f, E_f):
+def _window_check(ctx, t_exec, x_pre, x_post, dv_exec, U_pre, U_post, m_pre, x_f, E_f, t_burn=None):
+    """Tracking-window check of the executed burns.
+
+    Impulsive truth (``t_burn`` None): ``x_post`` at ``t_exec``, burn durations from the
+    executed delta-v and ``m_pre``. Finite truth: ``t_burn`` (4, 2) the flown burn start /
+    end, ``x_post`` at the burn end, ``x_pre`` the pre-burn coast state at ``t_exec``.
+    """
     from lunarmc.rendezvous import windows as win
     from lunarmc.rendezvous.trajectory import Flight, rtn_rows
 
     sc = ctx.scenario
     w = ctx.windows
     dv_rtn = np.array([rtn_rows(x_pre[k]) @ dv_exec[k] for k in range(4)])
+    if t_burn is None:
+        t_start, t_end, fin = np.array(t_exec), np.array(t_exec), False
+    else:
+        t_start, t_end, fin = np.array(t_burn[:, 0]), np.array(t_burn[:, 1]), True
     fl = Flight(t0=ctx.t0, x0=x_pre[0], t_imp=np.array(t_exec), x_pre=np.array(x_pre), x_post=np.array(x_post),
                 dv_mci=np.array(dv_exec), dv_rtn=dv_rtn, U_pre=np.array(U_pre), U_post=np.array(U_post),
-                mass_pre=np.array(m_pre), mass_post=np.array(m_pre), t_start=np.array(t_exec),
-                t_end=np.array(t_exec), t_f=ctx.t_f, x_f=x_f, E_f=E_f)
+                mass_pre=np.array(m_pre), mass_post=np.array(m_pre), t_start=t_start,
+                t_end=t_end, t_f=ctx.t_f, x_f=x_f, E_f=E_f, finite=fin)
     if not w["enabled"]:
         return True, math.inf, []
     if w["source"] == "geometry":
