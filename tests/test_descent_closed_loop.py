@@ -326,3 +326,27 @@ def test_lands_on_the_selected_sites(ref_setup):
     td = sim._touchdown(setup, res)
     assert math.hypot(td["x_m"] - f.x_m, td["y_m"] - f.y_m) < 0.1
     assert td["safe"] and td["slope_deg"] <= 8.0 and td["roughness_m"] <= 0.2
+
+
+@pytest.mark.parametrize("divert_m", [20.0, 30.0, 45.0])
+def test_large_fine_diversions_reach_the_hover_at_rest(ref_setup, divert_m):
+    """A fine site 20-45 m from the coarse hover (perfect navigation): the lander diverts,
+    arrives over it at rest (the fine-hover speed check, 0.1 m/s) and lands on it. The
+    coast-arc divert once drifted past such targets and floated above them (the tilted
+    minimum thrust holding it up, the vertical plan degenerate, the horizontal gains tiny),
+    ending the phase at 0.5-1 m/s; reference: the site's own map point (landing within 0.5 m:
+    the slow descent's position tolerance)."""
+    import dataclasses
+
+    s = ref_setup
+    group = float(s.cand_c.shape[0] and 0 or -1)  # no coarse candidates: the fine rows of group -1
+    xy = np.array([divert_m, 0.0])
+    p = s.site.map_to_pa(xy[0], xy[1], 0.0)
+    row = np.array([[p[0], p[1], p[2], xy[0], xy[1], 1.0, 0.0, group]])
+    assert row.shape[1] == kd.N_CAND
+    res = sim.simulate(dataclasses.replace(s, cand_f=row))
+    assert res.status == "ok", (res.status, res.fail_phase)
+    assert res.ev[kd.PH_FINE, kd.E_SPEED] <= 0.1
+    r_pa = s.site.mci_to_pa(res.info[kd.I_T_END], res.final_state[:3])
+    x, y = s.site.pa_to_map(r_pa)
+    assert math.hypot(x - xy[0], y - xy[1]) < 0.5

@@ -1265,7 +1265,8 @@ def guidance_step(phase, t, est, gp, gs, cmd, scratch):
             a_b = 0.05
             status = ST_GUIDANCE
         a_c = g - amin
-        if a_c < 1e-3:
+        degenerate = a_c < 1e-3
+        if degenerate:
             a_c = 1e-3
         tc, tb, vpk = _bangbang_plan(dh, vd, a_c, a_b)
         tgo = tc + tb
@@ -1273,12 +1274,25 @@ def guidance_step(phase, t, est, gp, gs, cmd, scratch):
         stilt = math.sin(gp[G_TILT_MAX])
         ttilt = math.tan(gp[G_TILT_MAX])
         amin_v = amin
+        # horizontal offset from the target and horizontal velocity (for the capped time-to-go)
+        ddx, ddy, ddz = rx - tgx, ry - tgy, rz - tgz
+        dv_ = ddx * ux + ddy * uy + ddz * uz
+        d_h = _norm3(ddx - dv_ * ux, ddy - dv_ * uy, ddz - dv_ * uz)
+        v_h = _norm3(vx - vz_ * ux, vy - vz_ * uy, vz - vz_ * uz)
         for _ in range(2):
             # horizontal: over the target, at rest and with zero acceleration when the
             # braking arc starts, so the thrust is vertical when it rises to braking
             # level (the rate limit could not remove a tilt quickly then)
             # (the time-to-go floor bounds the gains 12/t^2, 6/t against estimate errors)
             tgo_h = max(tc, 3.0)
+            if degenerate:
+                # the tilted minimum thrust holds the lander up (no vertical coast plan):
+                # time the divert by itself - stop, then cover the offset at the divert
+                # acceleration, with margin - instead of the unbounded coast time, whose
+                # small gains let the lander drift past the target and float above it
+                a_hd = 0.5 * amax * stilt
+                t_h = v_h / a_hd + 2.0 * math.sqrt((d_h + 0.5 * v_h * v_h / a_hd) / a_hd)
+                tgo_h = max(min(tgo_h, 2.0 * t_h), 3.0)
             if tgo > 1e-3:
                 ax_, ay_, az_ = _zem_zev_a0(tgo_h, tgx, tgy, tgz, rx, ry, rz, vx, vy, vz, gx, gy, gz)
                 # horizontal part only (the vertical follows the bang-bang plan)
@@ -1300,6 +1314,7 @@ def guidance_step(phase, t, est, gp, gs, cmd, scratch):
             a_c = g - amin_v
             if a_c < 1e-3:
                 a_c = 1e-3
+                degenerate = True
             tc, tb, vpk = _bangbang_plan(dh, vd, a_c, a_b)
             tgo = tc + tb
         dt = gp[G_DT_COAST]
