@@ -243,3 +243,29 @@ def test_config_key_is_checked():
         validate_config(bad)
     with pytest.raises(ConfigError, match="fine_per_coarse_site"):
         sim.terrain_for_descent({"terrain": {"fine_per_coarse_site": 0}}, 44.12, -19.51)
+
+
+def test_live_view_shows_the_fine_dem_of_the_selected_coarse_site(setups, tmp_path):
+    """`record --connect` of a run that diverts to coarse site j: the streamed fine mesh is
+    replaced by site j's DEM when the run selects it (vertex positions read back: the mesh
+    footprint covers j's DEM, not candidate 0's)."""
+    from lunarmc import recording as R
+    from lunarmc.recording.live import DescentLive, DescentViewObserver
+
+    _cfg, _single, _multi, _s1, s_multi = setups
+    forced = _forced(s_multi)
+    out = tmp_path / "live.rrd"
+    stream = R.open_stream(R.APP_DESCENT, "live fine", 0, path=out)
+    live = DescentLive(stream, terrain={"coarse": forced.terrain.coarse, "fine": forced.terrain.fine})
+    obs = DescentViewObserver(forced, live)
+    res = sim.simulate(forced, observer=obs, record_every=1)
+    live.finish()
+    R.close(stream)
+    j = int(res.gs[kd.GS_COARSE_I])
+    assert res.status == "ok" and j > 0 and obs.coarse_index == j
+    v = R.read_rrd(out).entity("descent/local/terrain/fine").static_array("Mesh3D:vertex_positions")
+    dem_j, _ = forced.terrain.fine_for(j)
+    x, y = dem_j.x_centres(), dem_j.y_centres()
+    pad = 2 * dem_j.pixel_m
+    assert x.min() - pad <= v[:, 0].min() and v[:, 0].max() <= x.max() + pad
+    assert y.min() - pad <= v[:, 1].min() and v[:, 1].max() <= y.max() + pad

@@ -169,11 +169,18 @@ class DescentViewObserver(DescentObserver):
         self.pace = float(pace)
         self.n_rows = 0
         self.t_last_s = 0.0
+        self.coarse_index = 0  # the fine DEM shown: candidate 0's until the run picks its site
         self._clock = time.perf_counter
         self._wall0 = None
 
     def rows(self, rows: np.ndarray, gs: np.ndarray) -> None:
+        from lunarmc.core import descent as kd
         from lunarmc.descent.montecarlo import series_columns
+
+        k = int(gs[kd.GS_COARSE_I])
+        if k != self.coarse_index:
+            self.coarse_index = k
+            self._show_fine(k)
 
         cols = series_columns(self.setup, rows, gs)
         keys = [k for k in cols if k not in ("phase_name", "t_tdb_s")]
@@ -183,6 +190,21 @@ class DescentViewObserver(DescentObserver):
         self.t_last_s = float(cols["t_s"][-1])
         if self.pace > 0.0:
             self._hold(self.t_last_s)
+
+    def _show_fine(self, coarse_index: int) -> None:
+        """Show the fine DEM of the coarse site the run has just selected (if it has its own)."""
+        terr = getattr(self.setup, "terrain", None)
+        if terr is None or coarse_index <= 0 or not hasattr(terr, "fine_for"):
+            return
+        dem, _sel = terr.fine_for(coarse_index)
+        if dem is None:
+            return
+        from lunarmc.recording import _inputs as I
+        from lunarmc.recording.descent import log_terrain
+
+        datum = I.datum_of({"coarse": terr.coarse, "fine": terr.fine})  # the ENU origin of the stream
+        log_terrain(self.live.stream, {"fine": dem, "datum_m": datum}, self.live.root)
+        self.live.event(self.t_last_s, f"coarse site {coarse_index} selected: its fine DEM shown")
 
     def _hold(self, t_s: float) -> None:
         import time
