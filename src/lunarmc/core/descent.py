@@ -1042,17 +1042,24 @@ def _bangbang_plan(dh, vdown, a_c, a_b):
 
 
 @njit
-def _zem_zev(tgo, tx, ty, tz, rx, ry, rz, vx, vy, vz, gx, gy, gz):
-    """E-guidance thrust acceleration to reach (t, v = 0) in ``tgo`` with constant g."""
+def _zem_zev_gains(tgo, c1, c2, tx, ty, tz, rx, ry, rz, vx, vy, vz, gx, gy, gz):
+    """``c1 ZEM / t_go^2 - c2 ZEV / t_go`` to reach the target (t, v = 0) in ``tgo`` with
+    constant g (``ZEV`` written as ``-(v + g t_go)``)."""
     zx = tx - (rx + vx * tgo + 0.5 * gx * tgo * tgo)
     zy = ty - (ry + vy * tgo + 0.5 * gy * tgo * tgo)
     zz = tz - (rz + vz * tgo + 0.5 * gz * tgo * tgo)
     wx = -(vx + gx * tgo)
     wy = -(vy + gy * tgo)
     wz = -(vz + gz * tgo)
-    k1 = 6.0 / (tgo * tgo)
-    k2 = 2.0 / tgo
+    k1 = c1 / (tgo * tgo)
+    k2 = c2 / tgo
     return k1 * zx - k2 * wx, k1 * zy - k2 * wy, k1 * zz - k2 * wz
+
+
+@njit
+def _zem_zev(tgo, tx, ty, tz, rx, ry, rz, vx, vy, vz, gx, gy, gz):
+    """E-guidance thrust acceleration to reach (t, v = 0) in ``tgo`` with constant g."""
+    return _zem_zev_gains(tgo, 6.0, 2.0, tx, ty, tz, rx, ry, rz, vx, vy, vz, gx, gy, gz)
 
 
 @njit
@@ -1060,15 +1067,7 @@ def _zem_zev_a0(tgo, tx, ty, tz, rx, ry, rz, vx, vy, vz, gx, gy, gz):
     """Minimum-energy thrust acceleration to reach (t, v = 0) in ``tgo`` with zero
     acceleration at the end: ``a = 12 ZEM / t_go^2 - 6 ZEV / t_go`` (quadratic
     acceleration profile ending at zero, so the thrust tilt fades out before the arc ends)."""
-    zx = tx - (rx + vx * tgo + 0.5 * gx * tgo * tgo)
-    zy = ty - (ry + vy * tgo + 0.5 * gy * tgo * tgo)
-    zz = tz - (rz + vz * tgo + 0.5 * gz * tgo * tgo)
-    wx = -(vx + gx * tgo)
-    wy = -(vy + gy * tgo)
-    wz = -(vz + gz * tgo)
-    k1 = 12.0 / (tgo * tgo)
-    k2 = 6.0 / tgo
-    return k1 * zx - k2 * wx, k1 * zy - k2 * wy, k1 * zz - k2 * wz
+    return _zem_zev_gains(tgo, 12.0, 6.0, tx, ty, tz, rx, ry, rz, vx, vy, vz, gx, gy, gz)
 
 
 @njit
