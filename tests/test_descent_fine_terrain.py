@@ -269,3 +269,27 @@ def test_live_view_shows_the_fine_dem_of_the_selected_coarse_site(setups, tmp_pa
     pad = 2 * dem_j.pixel_m
     assert x.min() - pad <= v[:, 0].min() and v[:, 0].max() <= x.max() + pad
     assert y.min() - pad <= v[:, 1].min() and v[:, 1].max() <= y.max() + pad
+
+
+def test_sites_figure_shows_the_selected_coarse_sites_fine_dem(setups, tmp_path, monkeypatch):
+    """`descent nominal`'s sites.png: the right panel is the fine DEM of the coarse site the
+    run selected (image extent = that DEM's bounds), with its own hazard map."""
+    import matplotlib.figure
+
+    from lunarmc.descent.figures import plot_sites
+
+    _cfg, _single, _multi, _s1, s_multi = setups
+    forced = _forced(s_multi)
+    res = sim.simulate(forced)
+    j = int(res.gs[kd.GS_COARSE_I])
+    assert j > 0
+    seen = {}
+
+    def grab(fig, path, *a, **k):
+        seen["extents"] = [ax.images[0].get_extent() for ax in fig.axes if ax.images]
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", grab)
+    plot_sites(forced, res, sim.trajectory_table(forced, res), tmp_path / "sites.png")
+    dem_j, _ = forced.terrain.fine_for(j)
+    b = dem_j.bounds
+    assert np.allclose(seen["extents"][1], (b[0], b[2], b[1], b[3]))

@@ -53,9 +53,14 @@ def plot_sites(setup, result, cols, path) -> None:
 
     plt = _plt()
     terr = setup.terrain
+    # the fine DEM of the coarse site the run selected (its own, else candidate 0's)
+    k = int(result.gs[kd.GS_COARSE_I])
+    fine, fine_sel = (terr.run_fine(k) if hasattr(terr, "run_fine") else (terr.fine, terr.fine_selection))
+    if getattr(fine_sel, "maps", None) is None and hasattr(terr, "fine_selection_maps"):
+        fine_sel = terr.fine_selection_maps(k) or fine_sel
     fig, ax = plt.subplots(1, 2, figsize=(13, 6))
     for a, dem, sel, key in ((ax[0], terr.coarse, terr.coarse_selection, kd.GS_COARSE),
-                             (ax[1], terr.fine, terr.fine_selection, kd.GS_FINE)):
+                             (ax[1], fine, fine_sel, kd.GS_FINE)):
         b = dem.bounds
         im = a.imshow(dem.heights, extent=(b[0], b[2], b[1], b[3]), cmap="gray", origin="upper")
         fig.colorbar(im, ax=a, label="height vs 1737.4 km sphere (m)", shrink=0.8)
@@ -77,7 +82,8 @@ def plot_sites(setup, result, cols, path) -> None:
         a.set(xlabel="map x east (m)", ylabel="map y north (m)", xlim=(b[0], b[2]), ylim=(b[1], b[3]))
         a.legend(fontsize=8, loc="lower right")
     ax[0].set_title("2.4 km view: hazards (red), candidates, coarse site")
-    ax[1].set_title("100 m view: fine site and touchdown")
+    ax[1].set_title(f"100 m view of coarse site {k}: fine site and touchdown" if k > 0
+                    else "100 m view: fine site and touchdown")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
