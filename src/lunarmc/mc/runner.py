@@ -63,6 +63,11 @@ class _Adapter:
         self.METRICS = dict(impl.METRICS)
         self.STATISTICS = dict(getattr(impl, "STATISTICS", {}))
         self.has_batch = hasattr(impl, "run_many")
+        import inspect
+
+        params = inspect.signature(impl.run_one).parameters
+        self._run_one_takes_sources = len(params) >= 5
+        self._run_one_takes_observer = "observer" in params
 
     def sources(self, cfg):
         if hasattr(self.impl, "sources"):
@@ -75,13 +80,9 @@ class _Adapter:
         return self.impl.prepare(cfg, sc) if _n_params(self.impl.prepare) >= 2 else self.impl.prepare(cfg)
 
     def run_one(self, context, run_id, inputs, run_ss, sources, observer=None):
-        if observer is not None:
-            import inspect
-
-            if "observer" not in inspect.signature(self.impl.run_one).parameters:
-                raise InputError(f"mission {self.name!r} cannot report a run while it flies (no observer support)")
+        if observer is not None:  # (run_runs checked _run_one_takes_observer)
             return self.impl.run_one(context, run_id, inputs, run_ss, sources, observer=observer)
-        if _n_params(self.impl.run_one) >= 5:
+        if self._run_one_takes_sources:
             return self.impl.run_one(context, run_id, inputs, run_ss, sources)
         return self.impl.run_one(context, run_id, inputs, run_ss)
 
@@ -226,7 +227,8 @@ def run_runs(cfg: Mapping, sc: Scenario, run_ids: Sequence[int], progress: bool 
     """Simulate runs; returns (runs table, per-run results, metric units).
 
     ``observer``: passed to the mission's ``run_one`` (one by one, no batch path), which tells
-    it of each run as it flies (``lunarmc record --connect``); the results are the same.
+    it of each run as it flies (``lunarmc record --connect``); the results are the same (a
+    run that raises is a failed row, as without an observer).
     """
     from lunarmc.mc.seeding import seed_sequence_from_seed
     from lunarmc.mc.samplers import inputs_by_source
@@ -243,10 +245,9 @@ def run_runs(cfg: Mapping, sc: Scenario, run_ids: Sequence[int], progress: bool 
         items.append((int(row["run_id"]), row, rss, run_sources[k]))
     bar = _progress(len(items), f"{sc.key}") if progress else None
     results: list[dict] = []
-    if observer is not None:
-        for rid, row, rss, srcs in items:
-            results.append(adapter.run_one(context, rid, row, rss, srcs, observer=observer))
-    elif adapter.has_batch:
+    if observer is not None and not adapter._run_one_takes_observer:
+        raise InputError(f"mission {sc.mission!r} cannot report a run while it flies (no observer support)")
+    if adapter.has_batch and observer is None:
         try:
             results = list(adapter.run_many(context, items, progress=bar))
         except Exception as exc:  # the batch path failed as a whole: fall back to one by one
@@ -255,7 +256,7 @@ def run_runs(cfg: Mapping, sc: Scenario, run_ids: Sequence[int], progress: bool 
     if not results:
         for rid, row, rss, srcs in items:
             try:
-                res = adapter.run_one(context, rid, row, rss, srcs)
+                res = adapter.run_one(context, rid, row, rss, srcs, observer=observer)
             except Exception as exc:  # recorded, the chunk goes on
                 tb = traceback.extract_tb(exc.__traceback__)[-1]
                 res = _failed(f"exception: {type(exc).__name__}: {exc} ({Path(tb.filename).name}:{tb.lineno})")

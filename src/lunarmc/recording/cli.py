@@ -100,7 +100,10 @@ def _scenario(cfg: Mapping, mission: str, scenario: str | None, nominal: bool):
     return cands[0]
 
 
-def _fly(cfg: Mapping, mission: str, run: int | None, scenario: str | None) -> tuple:
+def fly_run(cfg: Mapping, mission: str, run: int | None, scenario: str | None, observer=None) -> tuple:
+    """Re-fly run ``run`` of a scenario of ``mission`` (``None``: the nominal, run 0 of a
+    one-at-a-time design with every source off) as the Monte Carlo runner does, telling
+    ``observer`` of it as it flies; returns ``(scenario, table row, result)``."""
     from lunarmc.mc import runner
 
     sc = _scenario(cfg, mission, scenario, run is None)
@@ -108,10 +111,15 @@ def _fly(cfg: Mapping, mission: str, run: int | None, scenario: str | None) -> t
     n = runner.total_runs(cfg, sc)
     if not 0 <= rid < n:
         raise InputError(f"record: run {rid} is outside 0..{n - 1} of scenario {sc.name!r}")
-    _table, results, _units = runner.run_runs(cfg, sc, [rid], progress=False)
-    res = results[0]
+    table, results, _units = runner.run_runs(cfg, sc, [rid], progress=False, observer=observer)
+    return sc, table.iloc[0], results[0]
+
+
+def _fly(cfg: Mapping, mission: str, run: int | None, scenario: str | None) -> tuple:
+    sc, _row, res = fly_run(cfg, mission, run, scenario)
     if res.get("series") is None:
-        raise InputError(f"record: run {rid} of {sc.name!r} produced no time series ({res.get('reason', '')})")
+        raise InputError(f"record: run {0 if run is None else run} of {sc.name!r} produced no time series "
+                         f"({res.get('reason', '')})")
     return sc, res
 
 

@@ -240,6 +240,7 @@ def stream_descent(cfg: Mapping, run: int | None, scenario: str | None, url: str
     """
     from lunarmc import recording as R
     from lunarmc.descent.montecarlo import cached_setup
+    from lunarmc.recording.cli import _scenario, fly_run
 
     own = stream is None
     if own:
@@ -247,36 +248,32 @@ def stream_descent(cfg: Mapping, run: int | None, scenario: str | None, url: str
                                0 if run is None else int(run), connect_url=url)
     try:
         if run is None:
-            from lunarmc.descent.simulate import build_setup, simulate
+            from lunarmc.descent.simulate import build_setup
 
             setup = build_setup(cfg)
-            live = DescentLive(stream, terrain=_terrain(setup))
-            obs = DescentViewObserver(setup, live, pace)
-            res = simulate(setup, observer=obs, record_every=1)
-            info = {"what": "nominal, live", "status": res.status, "fuel_kg": res.fuel_kg,
-                    "duration_s": res.duration_s}
         else:
             from lunarmc.mc import runner
-            from lunarmc.recording.cli import _scenario
 
-            sc = _scenario(cfg, "descent", scenario, False)
-            n = runner.total_runs(cfg, sc)
-            if not 0 <= int(run) < n:
-                raise ValueError(f"record: run {run} is outside 0..{n - 1} of scenario {sc.name!r}")
-            setup = cached_setup(runner.scenario_config(cfg, sc))
-            live = DescentLive(stream, terrain=_terrain(setup))
-            obs = DescentViewObserver(setup, live, pace)
-            table, results, _ = runner.run_runs(cfg, sc, [int(run)], progress=False, observer=obs)
-            row = table.iloc[0]
-            info = {"what": f"{sc.name} run {run}, live", "status": str(row["status"]), "reason": str(row["reason"]),
-                    "metrics": results[0].get("metrics", {})}
-        if info["status"] != "ok":
-            live.event(obs.t_last_s, f"run failed: {info['status']} {info.get('reason', '')}",
-                       level="WARN")
-        info["samples"] = obs.n_rows
-    finally:
-        if "live" in locals():
+            setup = cached_setup(runner.scenario_config(cfg, _scenario(cfg, "descent", scenario, False)))
+        live = DescentLive(stream, terrain=_terrain(setup))
+        obs = DescentViewObserver(setup, live, pace)
+        try:
+            if run is None:
+                from lunarmc.descent.simulate import simulate
+
+                res = simulate(setup, observer=obs, record_every=1)
+                info = {"what": "nominal, live", "status": res.status, "fuel_kg": res.fuel_kg,
+                        "duration_s": res.duration_s}
+            else:
+                sc, row, res = fly_run(cfg, "descent", run, scenario, observer=obs)
+                info = {"what": f"{sc.name} run {run}, live", "status": str(row["status"]),
+                        "reason": str(row["reason"]), "metrics": res.get("metrics", {})}
+            if info["status"] != "ok":
+                live.event(obs.t_last_s, f"run failed: {info['status']} {info.get('reason', '')}", level="WARN")
+            info["samples"] = obs.n_rows
+        finally:
             live.finish()
+    finally:
         if own:
             R.close(stream)
     info["url"] = url
