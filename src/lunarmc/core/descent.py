@@ -916,6 +916,17 @@ def _geff_pa(gp, rx, ry, rz, vx, vy, vz):
 
 
 @njit
+def _nadir_en(t, est, gp):
+    """East and north (m) of the estimated position from the site, in the site's ENU axes."""
+    rx, ry, rz = mci_to_pa_pos(t, gp, est[0], est[1], est[2])
+    dx = rx - gp[G_SITE]
+    dy = ry - gp[G_SITE + 1]
+    dz = rz - gp[G_SITE + 2]
+    return (dx * gp[G_E] + dy * gp[G_E + 1] + dz * gp[G_E + 2],
+            dx * gp[G_N] + dy * gp[G_N + 1] + dz * gp[G_N + 2])
+
+
+@njit
 def _select(cands, fine, gp, ex, ny_, fallback_i, group):
     """Best candidate for the nadir map point (ex, ny_): max of the score without
     diversion minus ``penalty x distance``; fine candidates farther than G_SEL_FINE_MAX
@@ -972,12 +983,7 @@ def phase_begin(phase, t, est, gp, gs, cand_c, cand_f):
         braking_basis(est, gp, gs)
         return
     if phase == PH_COARSE:
-        rx, ry, rz = mci_to_pa_pos(t, gp, est[0], est[1], est[2])
-        dx = rx - gp[G_SITE]
-        dy = ry - gp[G_SITE + 1]
-        dz = rz - gp[G_SITE + 2]
-        e = dx * gp[G_E] + dy * gp[G_E + 1] + dz * gp[G_E + 2]
-        n = dx * gp[G_N] + dy * gp[G_N + 1] + dz * gp[G_N + 2]
+        e, n = _nadir_en(t, est, gp)
         i = -1
         if cand_c.shape[0] > 0:
             i = _select(cand_c, False, gp, e, n, -1, -1.0)
@@ -992,12 +998,7 @@ def phase_begin(phase, t, est, gp, gs, cand_c, cand_f):
         _set_target(gs, px, py, pz, gp[G_H3])
         return
     if phase == PH_FINE:
-        rx, ry, rz = mci_to_pa_pos(t, gp, est[0], est[1], est[2])
-        dx = rx - gp[G_SITE]
-        dy = ry - gp[G_SITE + 1]
-        dz = rz - gp[G_SITE + 2]
-        e = dx * gp[G_E] + dy * gp[G_E + 1] + dz * gp[G_E + 2]
-        n = dx * gp[G_N] + dy * gp[G_N + 1] + dz * gp[G_N + 2]
+        e, n = _nadir_en(t, est, gp)
         i = -1
         if cand_f.shape[0] > 0:
             i = _select(cand_f, True, gp, e, n, -1, gs[GS_COARSE_I])
@@ -1756,6 +1757,14 @@ N_LS = 17
 
 
 @njit
+def descent_buffers():
+    """The caller's buffers of :func:`descent_step`: ``(ls, y, yn, est, off, cmd, applied,
+    scratch)`` (``N_LS``, 7, 7, 7, 7, 4, 6, ``N_SCRATCH``)."""
+    return (np.zeros(N_LS), np.empty(7), np.empty(7), np.empty(7), np.empty(7), np.empty(4), np.zeros(6),
+            np.zeros(N_SCRATCH))
+
+
+@njit
 def descent_begin(t0, x0, gp, gs, cand_c, cand_f, nav_err, ev, ls, y, est):
     """Start a descent from ``x0`` at ``t0``: fill the loop state ``ls`` (``LS_*``) and the
     truth ``y``, begin the braking phase on the estimate ``est`` (see :func:`run_descent`)."""
@@ -1964,14 +1973,7 @@ def run_descent(t0, x0, fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise
     info : float64[N_INFO]
         ``I_STATUS`` (``ST_*``), ``I_FAIL_PHASE``, ``I_NROWS``, ``I_T_END``, ...
     """
-    y = np.empty(7)
-    yn = np.empty(7)
-    est = np.empty(7)
-    off = np.empty(7)
-    cmd = np.empty(4)
-    applied = np.zeros(6)
-    scratch = np.zeros(N_SCRATCH)
-    ls = np.zeros(N_LS)
+    ls, y, yn, est, off, cmd, applied, scratch = descent_buffers()
     descent_begin(t0, x0, gp, gs, cand_c, cand_f, nav_err, ev, ls, y, est)
     while not descent_step(fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec, rec_every, ev,
                            ls, y, yn, est, off, cmd, applied, scratch):

@@ -40,14 +40,7 @@ def fly_stepwise(t0, x0, fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_nois
                  observer: DescentObserver) -> None:
     """:func:`lunarmc.core.descent.run_descent`, cycle by cycle, with ``observer`` told of every
     trajectory row and phase end as they happen (same arguments, same results)."""
-    y = np.empty(7)
-    yn = np.empty(7)
-    est = np.empty(7)
-    off = np.empty(7)
-    cmd = np.empty(4)
-    applied = np.zeros(6)
-    scratch = np.zeros(kd.N_SCRATCH)
-    ls = np.zeros(kd.N_LS)
+    ls, y, yn, est, off, cmd, applied, scratch = kd.descent_buffers()
     x0 = np.ascontiguousarray(x0, dtype=np.float64)
     kd.descent_begin(float(t0), x0, gp, gs, cand_c, cand_f, nav_err, ev, ls, y, est)
     n_rec = rec.shape[0]
