@@ -77,7 +77,7 @@ def test_observer_sees_the_series_and_changes_nothing(run0):
     assert [a[0] for a in obs.of("replan")] == [1, 2, 3]
     # burn times and executed delta-v are the run's events
     man = [e for e in res["events"] if e["event"].startswith("maneuver_")]
-    for (k, t_k, dv_e, dv_c), e in zip(obs.of("maneuver"), man):
+    for (k, t_k, dv_e, dv_c, _x_pre), e in zip(obs.of("maneuver"), man):
         assert t_k == e["t_s"] and np.linalg.norm(dv_e) == e["dv_mps"] and np.linalg.norm(dv_c) == e["dv_cmd_mps"]
     # the LVLH helper and the navigation helper reproduce the series' columns bit for bit
     rad, alo, cro = M.lvlh_relative(run0["ctx"], t, r)

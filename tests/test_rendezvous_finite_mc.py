@@ -203,7 +203,7 @@ def test_burn_with_a_sample_before_the_impulse_time(setup):
     t_k = t_epoch + 15.0
     run.segment(t_epoch - 600.0)
     dv = 30.0 * run.x[3:] / np.linalg.norm(run.x[3:])
-    b = run.finite_burn(t_k, dv, model, lambda: obs.calls.append(("impulse", (run.t,))))
+    b = run.finite_burn(t_k, dv, model, lambda x_pre: obs.calls.append(("impulse", (run.t,))))
     assert b["t_start"] < t_epoch < t_k
     assert t_k - b["t_start"] == pytest.approx(model.impulse_centroid(30.0, 750.0), abs=1e-6)
     assert b["t_end"] - b["t_start"] == pytest.approx(model.duration(30.0, 750.0), abs=1e-6)

@@ -140,7 +140,6 @@ class RendezvousLive(RendezvousObserver):
         self._lvlh: list[np.ndarray] = []
         self._man: list[dict] = []
         self._replans: list[dict] = []
-        self._last = None  # (t_s, r, v) of the latest known truth state
         self._orb_sent = 0
         self._nav_started = False
         self._wall0 = None
@@ -180,8 +179,6 @@ class RendezvousLive(RendezvousObserver):
         self.ctx = ctx
         dt = float(ctx.tracking.sample_interval_s * ctx.series_every)
         self._t_orb = np.arange(ctx.orbiter_r.shape[0]) * dt
-        x0 = np.asarray(ctx.nominal.scenario.problem.x0_mci, float)
-        self._last = (0.0, x0[:3].copy(), x0[3:].copy())
         mci = self._mci
         log_static(s, mci, rr.ViewCoordinates.RIGHT_HAND_Z_UP)
         v, tri, n = G.uv_sphere(R_MOON_SPHERE_M)
@@ -238,7 +235,6 @@ class RendezvousLive(RendezvousObserver):
         self._t.append(t)
         self._r.append(r)
         self._v.append(v)
-        self._last = (float(t[-1]), r[-1].copy(), v[-1].copy())
         self.n_samples += t.size
         send(s, f"{mci}/vehicles/{_ASC}", idx, rr.Points3D.columns(positions=r))
         self._orbiter_until(float(t[-1]))
@@ -268,21 +264,16 @@ class RendezvousLive(RendezvousObserver):
             self._nav_started = True
         send_navigation(s, tn, er, sd, ne, self.root)
 
-    def maneuver(self, k, t_s, dv_exec_mci_mps, dv_cmd_mci_mps) -> None:
-        """Add burn ``k`` to the markers and arrows; an event with the RTN delta-v."""
+    def maneuver(self, k, t_s, dv_exec_mci_mps, dv_cmd_mci_mps, x_pre_mci) -> None:
+        """Add burn ``k`` to the markers and arrows (at the pre-burn truth state); an event
+        with the RTN delta-v."""
         from lunarmc import frames
-        from lunarmc.rendezvous._kepler import kepler_propagate
 
         t_s = float(t_s)
         dv = np.array(dv_exec_mci_mps, dtype=np.float64)
         dv_cmd = np.array(dv_cmd_mci_mps, dtype=np.float64)
-        tl, rl, vl = self._last
-        if t_s > tl:  # pre-burn state from the latest truth sample (two-body, < one sample interval)
-            r_pre, v_pre = kepler_propagate(rl, vl, t_s - tl, self.ctx.mu)
-            r_pre, v_pre = np.asarray(r_pre, float), np.asarray(v_pre, float)
-        else:
-            r_pre, v_pre = rl, vl
-        self._last = (t_s, r_pre.copy(), v_pre + dv)
+        x_pre = np.array(x_pre_mci, dtype=np.float64)
+        r_pre, v_pre = x_pre[:3], x_pre[3:]
         dv_rtn = frames.rtn_matrix(r_pre, v_pre) @ dv
         m = {"index": int(k) + 1, "t_s": t_s, "r_mci_m": r_pre, "dv_mci_mps": dv, "dv_rtn_mps": dv_rtn,
              "dv_mps": float(np.linalg.norm(dv)), "dv_cmd_mps": float(np.linalg.norm(dv_cmd))}
@@ -393,10 +384,9 @@ def stream_rendezvous_run(cfg: Mapping, run: int | None, scenario: str | None, u
     The run is the one of the Monte Carlo table: scenario as ``lunarmc record``
     (:func:`lunarmc.recording.cli._scenario`: the first rendezvous scenario, or ``scenario``;
     the nominal is run 0 of its one-at-a-time design with every source off and perfect
-    navigation), inputs from :func:`lunarmc.mc.runner.sample_runs` of the scenario config,
-    context from the adapter's ``prepare``, seed sequence from the run's seed, as
-    :func:`lunarmc.mc.runner.run_runs`; an exception of the run is a ``failed`` result, as
-    there.
+    navigation), flown by :func:`lunarmc.mc.runner.run_runs` with the live view as its
+    observer (:func:`lunarmc.recording.cli.fly_run`); an exception of the run is a ``failed``
+    result, as there.
 
     Parameters
     ----------
@@ -424,11 +414,7 @@ def stream_rendezvous_run(cfg: Mapping, run: int | None, scenario: str | None, u
     """
     from lunarmc import recording as R
     from lunarmc.errors import InputError
-    from lunarmc.mc import runner
-    from lunarmc.mc.seeding import seed_sequence_from_seed
-    from lunarmc.recording.cli import _scenario
-    from lunarmc.rendezvous import montecarlo as M
-    from lunarmc.rendezvous.live import ObserverError
+    from lunarmc.recording.cli import _scenario, fly_run
 
     if not isinstance(url, str) or not url:
         raise InputError(f"record --connect: expected a viewer URL (rerun+http://HOST:PORT/proxy), got {url!r}")
@@ -438,27 +424,13 @@ def stream_rendezvous_run(cfg: Mapping, run: int | None, scenario: str | None, u
         raise InputError(f"record --pace: expected a number >= 0, got {pace!r}") from None
     if not (math.isfinite(pace) and pace >= 0.0):
         raise InputError(f"record --pace: expected a finite factor >= 0, got {pace}")
-    sc = _scenario(cfg, "rendezvous", scenario, run is None)
     rid = 0 if run is None else int(run)
-    n = runner.total_runs(cfg, sc)
-    if not 0 <= rid < n:
-        raise InputError(f"record: run {rid} is outside 0..{n - 1} of scenario {sc.name!r}")
-    scfg = runner.scenario_config(cfg, sc)
-    adapter = runner.mission_adapter(sc.mission)
-    inputs, run_sources, _ = runner.sample_runs(scfg, sc, [rid])
-    ctx = adapter.prepare(scfg, sc)
-    row = inputs.to_dict("records")[0]
-    rss = seed_sequence_from_seed(int(row["seed"]))
     what = "nominal" if run is None else f"run {rid}"
+    sc = _scenario(cfg, "rendezvous", scenario, run is None)
     stream = R.open_stream(R.APP_RENDEZVOUS, f"rendezvous {what} (live)", rid, connect_url=url)
     live = RendezvousLive(stream, pace=pace, title=f"Rendezvous {what} of {sc.name} (live)")
     try:
-        try:
-            res = M.run_one(ctx, rid, row, rss, run_sources[0], observer=live)
-        except ObserverError:
-            raise
-        except Exception as exc:  # as run_runs: the run is a failed row (finish was told already)
-            res = {"status": "failed", "reason": f"exception: {type(exc).__name__}: {exc}", "metrics": {}}
+        _sc, row, res = fly_run(cfg, "rendezvous", run, scenario, observer=live)
     except BaseException:
         try:
             R.close(stream)
@@ -466,5 +438,5 @@ def stream_rendezvous_run(cfg: Mapping, run: int | None, scenario: str | None, u
             pass
         raise
     R.close(stream)
-    return {"what": f"{what}, live", "url": url, "status": res["status"], "reason": res.get("reason", ""),
+    return {"what": f"{what}, live", "url": url, "status": str(row["status"]), "reason": str(row["reason"]),
             "metrics": res.get("metrics") or {}, "scenario": sc.name, "samples": live.n_samples}

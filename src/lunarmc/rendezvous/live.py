@@ -7,7 +7,7 @@ simulated, in this order::
     begin(ctx)                                    # once, before anything is propagated
     segment(t_s, r_mci_m, v_mci_mps, nav)         # after every truth segment with samples
     replan(k, t_s, info)                          # after each converged re-plan (k = 1, 2, 3)
-    maneuver(k, t_s, dv_exec_mci_mps, dv_cmd_mci_mps)   # after each burn (k = 0 .. 3)
+    maneuver(k, t_s, dv_exec_mci_mps, dv_cmd_mci_mps, x_pre_mci)   # after each burn (k = 0 .. 3)
     ...
     finish(result)                                # exactly once, on every return path
 
@@ -62,13 +62,18 @@ class RendezvousObserver:
             covariance (MCI), at sample epochs.
         """
 
-    def maneuver(self, k: int, t_s: float, dv_exec_mci_mps: np.ndarray, dv_cmd_mci_mps: np.ndarray) -> None:
-        """Maneuver ``k`` (0-based) was executed at mission time ``t_s`` (the impulse, or the delta-v centroid of the finite burn).
+    def maneuver(self, k: int, t_s: float, dv_exec_mci_mps: np.ndarray, dv_cmd_mci_mps: np.ndarray,
+                 x_pre_mci: np.ndarray) -> None:
+        """Maneuver ``k`` (0-based) was executed at mission time ``t_s`` (the impulse, or the
+        delta-v centroid of the finite burn).
 
         Parameters
         ----------
         dv_exec_mci_mps, dv_cmd_mci_mps : ndarray (3,)
             Executed (with execution errors) and commanded delta-v, MCI, m/s.
+        x_pre_mci : ndarray (6,)
+            Truth state at ``t_s`` before the burn (finite burns: the thrust-free coast), MCI
+            m, m/s.
         """
 
     def replan(self, k: int, t_s: float, info: dict) -> None:
@@ -97,8 +102,9 @@ class RecordingObserver(RendezvousObserver):
     def segment(self, t_s, r_mci_m, v_mci_mps, nav) -> None:
         self.calls.append(("segment", (np.array(t_s), np.array(r_mci_m), np.array(v_mci_mps), list(nav))))
 
-    def maneuver(self, k, t_s, dv_exec_mci_mps, dv_cmd_mci_mps) -> None:
-        self.calls.append(("maneuver", (k, t_s, np.array(dv_exec_mci_mps), np.array(dv_cmd_mci_mps))))
+    def maneuver(self, k, t_s, dv_exec_mci_mps, dv_cmd_mci_mps, x_pre_mci) -> None:
+        self.calls.append(("maneuver", (k, t_s, np.array(dv_exec_mci_mps), np.array(dv_cmd_mci_mps),
+                                        np.array(x_pre_mci))))
 
     def replan(self, k, t_s, info) -> None:
         self.calls.append(("replan", (k, t_s, dict(info))))
@@ -143,8 +149,8 @@ class _Guarded:
     def segment(self, t_s, r, v, nav):
         self._call("segment", t_s, r, v, nav)
 
-    def maneuver(self, k, t_s, dv_exec, dv_cmd):
-        self._call("maneuver", k, t_s, dv_exec, dv_cmd)
+    def maneuver(self, k, t_s, dv_exec, dv_cmd, x_pre):
+        self._call("maneuver", k, t_s, dv_exec, dv_cmd, x_pre)
 
     def replan(self, k, t_s, info):
         self._call("replan", k, t_s, info)

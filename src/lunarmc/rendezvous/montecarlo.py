@@ -919,7 +919,7 @@ class _Run:
         as a segment (those before ``t_k`` before ``at_impulse``, the others after). The
         filter keeps its impulsive model: no tracking data is processed inside the burn;
         it is predicted to the in-burn series epochs before ``t_k`` (navigation records),
-        to ``t_k``, then ``at_impulse()`` is called (the caller applies the commanded
+        to ``t_k``, then ``at_impulse(x_pre)`` is called (the caller applies the commanded
         impulse to the filter and tells the observer of the maneuver), then the filter is
         predicted to the in-burn epochs after ``t_k``. The caller checks that the burn
         starts after the current time.
@@ -941,7 +941,7 @@ class _Run:
         if mag == 0.0:  # nothing to fly: the impulsive bookkeeping
             self.segment(t_k)
             if at_impulse is not None:
-                at_impulse()
+                at_impulse(self.x.copy())
             self.arc += 1
             x = self.x.copy()
             return {"t_start": float(t_k), "t_end": float(t_k), "burn_s": 0.0, "main_s": 0.0, "trim_s": 0.0,
@@ -965,7 +965,7 @@ class _Run:
         if self.od is not None:
             self.od.predict(float(t_k), self.q_arcs[self.arc])
         if at_impulse is not None:
-            at_impulse()
+            at_impulse(x_pre)
         self.arc += 1
         self._record_burn_samples(t_out[~pre], Y[~pre])
         self.t, self.x, self.mass = float(t_e), np.array(x_e, float), float(m_e)
@@ -1204,11 +1204,12 @@ def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
                 Q_exec = (execution_covariance(dv_cmd, rows_cmd, s_scale[k], s_bias[k], s_point[k])
                           if od is not None else None)
 
-                def at_impulse(k=k, t_k=t_k, dv_e=dv_e, dv_cmd=dv_cmd, Q_exec=Q_exec):
+                def at_impulse(x_pre, k=k, t_k=t_k, dv_e=dv_e, dv_cmd=dv_cmd, Q_exec=Q_exec):
                     if od is not None:  # the ground's impulsive model of the burn
                         od.maneuver(dv_cmd, Q_exec)
                     if obs is not None:
-                        obs.maneuver(k, t_k - ctx.t0, np.array(dv_e, float), np.array(dv_cmd, float))
+                        obs.maneuver(k, t_k - ctx.t0, np.array(dv_e, float), np.array(dv_cmd, float),
+                                     np.array(x_pre, float))
 
                 b = run.finite_burn(t_k, dv_e, fin_model, at_impulse)
                 burns.append(b)
@@ -1233,7 +1234,7 @@ def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
                 events.append({"t_s": t_k - ctx.t0, "event": f"maneuver_{k + 1}",
                                "dv_mps": float(np.linalg.norm(dv_e)), "dv_cmd_mps": float(np.linalg.norm(dv_cmd))})
                 if obs is not None:
-                    obs.maneuver(k, t_k - ctx.t0, np.array(dv_e, float), np.array(dv_cmd, float))
+                    obs.maneuver(k, t_k - ctx.t0, np.array(dv_e, float), np.array(dv_cmd, float), x_pre.copy())
             rp_ = _perilune_radius(run.x, mu)
             if not math.isfinite(rp_):
                 return _failed("constraint_missed", f"escape (hyperbolic) orbit after maneuver {k + 1}", metrics,
