@@ -225,3 +225,22 @@ def get(cfg: Mapping, dotted: str, default: Any = None) -> Any:
             return default
         node = node[part]
     return node
+
+
+#: Config sections (dotted) read by every mission's models, and by each mission's jobs outside
+#: its Monte Carlo error sources (``montecarlo.<mission>``): the descent setup's cache key
+#: (:func:`lunarmc.descent.montecarlo.setup_key`) and the Snakemake config groups
+#: (``workflow/rules/common.smk``: a job re-runs when its sections change) both use them.
+SHARED_SECTIONS = ("study.seed", "paths", "gravity", "forces", "constants", "spacecraft")
+MISSION_SECTIONS = {
+    "verification": SHARED_SECTIONS + ("propagate",),
+    "descent": SHARED_SECTIONS + ("descent", "terrain"),
+    "rendezvous": SHARED_SECTIONS + ("rendezvous",),
+    "ishigami": SHARED_SECTIONS + ("toy",),
+    "linear": SHARED_SECTIONS + ("toy",),
+}
+
+
+def sections(cfg: Mapping, paths: Iterable[str]) -> dict:
+    """``{dotted path: value}`` of ``cfg`` at ``paths`` (None where absent)."""
+    return {p: get(cfg, p) for p in paths}

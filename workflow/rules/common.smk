@@ -20,11 +20,12 @@ RESOLVED_CONFIG = f"{RESULTS}/config.yaml"
 # Semantic checks of the package (beyond the schema), also before any job runs.
 try:
     from lunarmc.config import validate_config as _lunarmc_validate
-    import copy as _copy
+except ImportError as _exc:  # all jobs run the package: say so before any of them
+    raise ImportError(f"lunarmc is not importable by the Python running Snakemake ({sys.executable}); "
+                      "`make study` builds the virtualenv and runs Snakemake from it") from _exc
+import copy as _copy
 
-    _lunarmc_validate(_copy.deepcopy(config))
-except ImportError:  # the package is not installed: rules will fail with a clear message anyway
-    pass
+_lunarmc_validate(_copy.deepcopy(config))
 
 # Lint note (kept on purpose): `snakemake --lint` asks for a conda env or container per rule.
 # lunarmc rules run in the project's virtualenv, which `make` builds from the exact versions
@@ -53,39 +54,19 @@ def all_outputs():
 # whole resolved config). A group's copy is rewritten only when the config sections its jobs
 # read change (a fingerprint param), so changing a rendezvous setting re-runs the rendezvous
 # jobs, the ranking and the report, not the descent Monte Carlo; changing one scenario re-runs
-# that scenario alone. The sections follow what the package reads (the descent setup ignores
-# `montecarlo`, `rendezvous`, `propagate` and `toy`: lunarmc.descent.montecarlo._NOT_SETUP_SECTIONS);
-# tests/test_workflow.py checks the re-runs on a finished study. Jobs reading everything
-# (ranking, report) read RESOLVED_CONFIG, rewritten whenever anything changes.
-import hashlib as _hashlib
-import json as _json
+# that scenario alone. The sections are the package's (lunarmc.config.MISSION_SECTIONS, also
+# the descent setup's cache key); tests/test_workflow.py checks the re-runs on a finished
+# study. Jobs reading everything (ranking, report) read RESOLVED_CONFIG, rewritten whenever
+# anything changes.
+from lunarmc.config import MISSION_SECTIONS, config_hash as _config_hash, sections as _sections
 
 CONFIG_DIR = f"{RESULTS}/config"
-SHARED_SECTIONS = ("study.seed", "paths", "gravity", "forces", "constants", "spacecraft")
-MISSION_SECTIONS = {
-    "verification": SHARED_SECTIONS + ("propagate",),
-    "descent": SHARED_SECTIONS + ("descent", "terrain"),
-    "rendezvous": SHARED_SECTIONS + ("rendezvous",),
-    "ishigami": SHARED_SECTIONS + ("toy",),
-    "linear": SHARED_SECTIONS + ("toy",),
-}
 MC_COMMON_SECTIONS = ("montecarlo.chunks", "montecarlo.confidence", "montecarlo.success_probability")
-
-
-def _config_at(path):
-    node = config
-    for key in path.split("."):
-        if not isinstance(node, dict) or key not in node:
-            return None
-        node = node[key]
-    return node
 
 
 def config_fingerprint(*paths, extra=None):
     """Short hash of the config values at ``paths`` (dotted) and ``extra``."""
-    doc = {p: _config_at(p) for p in paths}
-    doc["extra"] = extra
-    return _hashlib.sha256(_json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return _config_hash({**_sections(config, paths), "extra": extra})[:16]
 
 
 def group_fingerprint(group):

@@ -203,7 +203,6 @@ _CATEGORY = {"fuel_exhausted": "fuel_exhausted", "crash": "crash",
              "constraint_missed": "constraint_missed", "numerical_failure": "numerical_failure",
              "guidance_failure": "constraint_missed", "timeout": "constraint_missed"}
 
-_NOT_SETUP_SECTIONS = ("montecarlo", "rendezvous", "propagate", "toy")
 _CACHE_SIZE = 2
 _SETUPS: dict[str, "_SetupEntry"] = {}
 _MAX_PROPAGATION_STEP_S = 1.0
@@ -250,10 +249,12 @@ def setup_config(cfg: Mapping, srcs=None) -> dict:
 
 
 def setup_key(cfg: Mapping, srcs=None) -> str:
-    """Cache key of the setup of ``cfg``: JSON of :func:`setup_config` without the sections
-    a descent setup does not read (``montecarlo``, ``rendezvous``, ``propagate``, ``toy``)."""
+    """Cache key of the setup of ``cfg``: JSON of the sections of :func:`setup_config` a
+    descent setup reads (:data:`lunarmc.config.MISSION_SECTIONS` ``['descent']``)."""
+    from lunarmc.config import MISSION_SECTIONS, sections
+
     c = setup_config(cfg, srcs)
-    return json.dumps({k: v for k, v in c.items() if k not in _NOT_SETUP_SECTIONS}, sort_keys=True, default=str)
+    return json.dumps(sections(c, MISSION_SECTIONS["descent"]), sort_keys=True, default=str)
 
 
 @dataclass
