@@ -149,3 +149,20 @@ def test_content_hash_order_invariant_and_sensitive():
     b = pd.DataFrame({"x": [np.frombuffer(np.uint64(0x7FF8000000000001).tobytes(), np.float64)[0], 1.0]})
     assert content_hash(a) == content_hash(b)
     assert content_hash(df.assign(wall_s=1.0), exclude=["wall_s"]) == content_hash(df)
+
+
+def test_dataset_columns_are_the_union_of_its_chunks(tmp_path):
+    """A chunk without sampled runs writes only run_id and t_s, and missions have their own
+    columns; the dataset's columns are the union of all chunks', whichever file comes first (a
+    dataset takes its first file's schema by default)."""
+    root = tmp_path / "series"
+    empty = pd.DataFrame({"run_id": np.zeros(0, dtype=np.int64), "t_s": np.zeros(0)})
+    write_dataset_partition(empty, root, "descent", "a", 0, units={"t_s": "s"})
+    full = pd.DataFrame({"run_id": np.array([3, 3]), "t_s": [0.0, 1.0], "east_m": [1.5, 2.5]})
+    write_dataset_partition(full, root, "descent", "a", 1, units={"t_s": "s", "east_m": "m"})
+    other = pd.DataFrame({"run_id": np.array([0]), "t_s": [0.0], "x_mci_m": [1.7e6]})
+    write_dataset_partition(other, root, "rendezvous", "b", 0, units={"t_s": "s", "x_mci_m": "m"})
+    df = read_dataset(root, filters=[("scenario", "=", "a")])
+    assert {"east_m", "x_mci_m"} <= set(df.columns)
+    np.testing.assert_array_equal(df["east_m"].to_numpy(), [1.5, 2.5])
+    assert df["x_mci_m"].isna().all()

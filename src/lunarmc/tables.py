@@ -292,6 +292,12 @@ def read_dataset(root: str | os.PathLike, filters=None, columns: Sequence[str] |
                            flavor="hive")
     # files starting with '.' (the temporary files of unfinished writes) are ignored
     dataset = ds.dataset(str(root), format="parquet", partitioning=part)
+    # The schema of a dataset is its first file's; chunks differ (a chunk without sampled
+    # runs writes only run_id and t_s, each mission has its own columns): unify them all.
+    schemas = [f.physical_schema for f in dataset.get_fragments()]
+    if schemas:
+        schema = pa.unify_schemas(schemas + [part.schema], promote_options="permissive")
+        dataset = ds.dataset(str(root), format="parquet", partitioning=part, schema=schema)
     expr = pq.filters_to_expression(filters) if filters is not None else None
     table = dataset.to_table(columns=list(columns) if columns is not None else None, filter=expr)
     return table.to_pandas()
