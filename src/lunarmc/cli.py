@@ -91,14 +91,5 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
-def write_json(path: Path, data: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(data, fh, indent=2, sort_keys=False, default=float)
-        fh.write("\n")
-    tmp.replace(path)
-
-
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -40,9 +40,10 @@ def initial_state_mci(cfg: Mapping, gm_m3ps2: float) -> tuple[np.ndarray, np.nda
 
 
 def run_propagate(cfg: Mapping, out_dir: Path) -> dict:
-    """Propagate and write ``final_state.json`` and ``trajectory.parquet`` into ``out_dir``."""
+    """Propagate and write ``trajectory.parquet`` and then ``final_state.json`` (the marker of a
+    complete output, :func:`lunarmc.io.begin_outputs`) into ``out_dir``."""
     from lunarmc import tables
-    from lunarmc.cli import write_json
+    from lunarmc.io import begin_outputs, write_json
     from lunarmc.integrate import propagate
     from lunarmc.models import build_model
     from lunarmc.timescales import tdb_s_to_utc, utc_to_tdb_s
@@ -57,8 +58,7 @@ def run_propagate(cfg: Mapping, out_dir: Path) -> dict:
     r0, v0 = initial_state_mci(cfg, gm)
     traj = propagate(t0, r0, v0, p["duration_s"], model.force_arrays, method=p["method"], dt_s=p["dt_s"],
                      rtol=p["rtol"], atol=p["atol"], n_out=p["n_out"], mass_kg=cfg["spacecraft"]["mass_kg"])
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = begin_outputs(out_dir, ["trajectory.parquet"], marker="final_state.json")
     t_rel = traj.t_tdb_s - t0
     summary = {
         "t_s": float(t_rel[-1]),
@@ -71,7 +71,6 @@ def run_propagate(cfg: Mapping, out_dir: Path) -> dict:
         "n_steps": int(traj.n_steps),
         "models": model.description,
     }
-    write_json(out_dir / "final_state.json", summary)
     import pandas as pd
 
     r = traj.r_mci_m
@@ -87,4 +86,5 @@ def run_propagate(cfg: Mapping, out_dir: Path) -> dict:
     tables.write_table(df, out_dir / "trajectory.parquet", units=units, require_units=True,
                        metadata={"config": cfg, "base_seed": cfg["study"]["seed"], "kind": "propagation",
                                  "models": model.description})
+    write_json(out_dir / "final_state.json", summary)
     return summary

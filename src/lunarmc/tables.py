@@ -10,8 +10,8 @@ Every file written here carries
   ``parquet_kv_metadata``), plus whatever the caller adds (``base_seed``, ``mission``,
   ``scenario``, ``chunk``, ...).
 
-Files are written to a temporary name in the target folder and renamed into place, so a
-killed job never leaves a truncated ``.parquet`` behind. The time-series dataset is
+Files are written to a temporary name in the target folder and renamed into place
+(:func:`lunarmc.io.atomic_path`), so a killed job never leaves a truncated ``.parquet`` behind. The time-series dataset is
 hive-partitioned: ``<root>/mission=<m>/scenario=<s>/chunk=<c>/part-0.parquet``; each chunk
 job writes only its own folder. Both pandas (pyarrow) and DuckDB
 (``read_parquet('<root>/**/*.parquet', hive_partitioning=true)``) read them.
@@ -24,7 +24,6 @@ import json
 import os
 import re
 import subprocess
-import uuid
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -35,6 +34,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import lunarmc
+from lunarmc.errors import InputError
 
 #: Version of the table layouts and metadata keys written by this module.
 TABLES_SCHEMA_VERSION = "1"
@@ -146,15 +146,11 @@ def _with_metadata(table: pa.Table, units, descriptions, metadata) -> pa.Table:
 
 
 def _atomic_write(table: pa.Table, path: Path) -> Path:
+    from lunarmc.io import atomic_path
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
+    with atomic_path(path) as tmp:
         pq.write_table(table, tmp, compression="zstd")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
@@ -258,13 +254,29 @@ def _decode_metadata(schema: pa.Schema) -> dict:
     return meta
 
 
+def _table_file(path) -> Path:
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"table file {str(p)!r}: is a folder, expected a Parquet file")
+    if not p.is_file():
+        raise FileNotFoundError(f"table file {str(p)!r} does not exist")
+    return p
+
+
+def _not_parquet(p: Path, exc: Exception) -> InputError:
+    msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return InputError(f"table file {str(p)!r}: not a readable Parquet table (truncated, or another kind of "
+                      f"file?): {msg}")
+
+
 def read_metadata(path: str | os.PathLike) -> dict:
     """Metadata of a Parquet file written by :func:`write_table`, without reading the data:
     ``units``, ``descriptions``, ``config`` (dict), ``config_hash`` and the other entries."""
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"table file {str(p)!r} does not exist")
-    return _decode_metadata(pq.read_schema(p))
+    p = _table_file(path)
+    try:
+        return _decode_metadata(pq.read_schema(p))
+    except (pa.ArrowException, OSError) as exc:
+        raise _not_parquet(p, exc) from None
 
 
 def read_table(path: str | os.PathLike, columns: Sequence[str] | None = None) -> tuple[pd.DataFrame, dict]:
@@ -275,11 +287,13 @@ def read_table(path: str | os.PathLike, columns: Sequence[str] | None = None) ->
     (pandas.DataFrame, dict)
         The data and its metadata (see :func:`read_metadata`).
     """
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"table file {str(p)!r} does not exist")
-    table = pq.read_table(p, columns=list(columns) if columns is not None else None)
-    return table.to_pandas(), _decode_metadata(pq.read_schema(p))
+    p = _table_file(path)
+    try:
+        table = pq.read_table(p, columns=list(columns) if columns is not None else None)
+        schema = pq.read_schema(p)
+    except (pa.ArrowException, OSError) as exc:
+        raise _not_parquet(p, exc) from None
+    return table.to_pandas(), _decode_metadata(schema)
 
 
 def read_dataset(root: str | os.PathLike, filters=None, columns: Sequence[str] | None = None) -> pd.DataFrame:

@@ -29,8 +29,10 @@ rule mc_chunk:
 
 
 rule mc_gather:
-    """One runs table and one events table per scenario."""
+    """One runs table and one events table per scenario (checks every chunk is this scenario's,
+    made with the same config and seed, and holds its run ids once each)."""
     input:
+        unpack(lambda wc: terrain_files(wc, wc.mission)),
         config=scenario_config,
         runs=lambda wc: chunk_files(wc, "runs"),
         events=lambda wc: chunk_files(wc, "events"),
@@ -42,6 +44,7 @@ rule mc_gather:
         cli=LUNARMC,
         chunk_dir=lambda wc: f"{MC}/{wc.mission}/{wc.scenario}/chunks",
         out=lambda wc, output: os.path.dirname(output[0]),
+        terrain=lambda wc, input: terrain_sets(input),
     log:
         f"{LOGS}/mc_gather/{{mission}}_{{scenario}}.log",
     benchmark:
@@ -50,13 +53,14 @@ rule mc_gather:
     resources:
         mem_mb=2000,
     shell:
-        "{params.cli} mc gather --config {input.config} --scenario {wildcards.scenario}"
+        "{params.cli} mc gather --config {input.config} {params.terrain} --scenario {wildcards.scenario}"
         " --chunk-dir {params.chunk_dir} --out {params.out} > {log} 2>&1"
 
 
 rule mc_statistics:
     """Percentiles, means, Clopper-Pearson success intervals, dispersion ellipses, run counts."""
     input:
+        unpack(lambda wc: terrain_files(wc, wc.mission)),
         config=scenario_config,
         runs=f"{MC}/{{mission}}/{{scenario}}/runs.parquet",
     output:
@@ -67,6 +71,7 @@ rule mc_statistics:
     params:
         cli=LUNARMC,
         out=lambda wc, output: os.path.dirname(output[0]),
+        terrain=lambda wc, input: terrain_sets(input),
     log:
         f"{LOGS}/mc_statistics/{{mission}}_{{scenario}}.log",
     benchmark:
@@ -75,7 +80,7 @@ rule mc_statistics:
     resources:
         mem_mb=1000,
     shell:
-        "{params.cli} mc stats --config {input.config} --scenario {wildcards.scenario} --runs {input.runs}"
+        "{params.cli} mc stats --config {input.config} {params.terrain} --scenario {wildcards.scenario} --runs {input.runs}"
         " --out {params.out} > {log} 2>&1"
 
 

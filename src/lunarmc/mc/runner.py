@@ -198,7 +198,11 @@ def sample_runs(cfg: Mapping, sc: Scenario, run_ids: Sequence[int]) -> tuple[pd.
             df = sample_inputs(case.sources, [int(rid)], base_seed, sc.key, method="random")
             df.insert(2, "case", case.label)
             parts.append(df)
-        inputs = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+        if parts:
+            inputs = pd.concat(parts, ignore_index=True)
+        else:  # an empty chunk: the columns and dtypes of the design, no rows
+            inputs = sample_inputs(cases[0].sources if cases else sources, [], base_seed, sc.key, method="random")
+            inputs.insert(2, "case", pd.Series([], dtype=str))
         return inputs, [cases[int(r)].sources for r in run_ids], sources
     design = None
     if sc.sampler in ("lhs", "sobol"):
@@ -277,7 +281,17 @@ def run_runs(cfg: Mapping, sc: Scenario, run_ids: Sequence[int], progress: bool 
         for m in metric_units:
             out[m] = float(metrics.get(m, math.nan)) if not isinstance(metrics.get(m), (bool, np.bool_)) else bool(metrics[m])
         rows.append(out)
-    table = pd.DataFrame(rows)
+    if rows:
+        table = pd.DataFrame(rows)
+    else:  # an empty chunk (more chunks than runs): the columns of the table, no rows
+        table = pd.DataFrame({"scenario": pd.Series([], dtype=str), "mission": pd.Series([], dtype=str),
+                              "run_id": pd.Series([], dtype="int64"), "seed": pd.Series([], dtype="int64"),
+                              "status": pd.Series([], dtype=str), "reason": pd.Series([], dtype=str)})
+        for c in inputs.columns:
+            if c not in ("run_id", "seed"):
+                table[c] = inputs[c]
+        for m in metric_units:
+            table[m] = pd.Series([], dtype="float64")
     table.attrs["input_units"] = dict(inputs.attrs.get("units", {}))
     table.attrs["metric_units"] = metric_units
     return table, results, metric_units
@@ -297,14 +311,18 @@ def _table_metadata(cfg, sc, table, metric_units, extra=None) -> tuple[dict, dic
 def run_chunk(cfg: Mapping, scenario: str, chunk: int, out_dir: Path, series_root: Path | None = None,
               progress: bool = True) -> pd.DataFrame:
     """Run one chunk of a scenario and write ``runs_<chunk>.parquet`` and ``events_<chunk>.parquet``
-    into ``out_dir`` (and the chunk's time-series partition under ``series_root``)."""
+    into ``out_dir`` (and the chunk's time-series partition under ``series_root``).
+
+    A chunk may be empty (more chunks than runs): its tables have the columns and no rows.
+    The runs table is written last (the marker of a complete chunk, :func:`lunarmc.io.begin_outputs`).
+    """
     from lunarmc import tables
+    from lunarmc.io import begin_outputs, remove_orphans
 
     sc = get_scenario(cfg, scenario)
     n = total_runs(cfg, sc)
     ids = chunk_run_ids(n, sc.chunks, chunk)
     table, results, metric_units = run_runs(cfg, sc, ids, progress=progress)
-    out_dir = Path(out_dir)
     units, meta = _table_metadata(cfg, sc, table, metric_units, {"chunk": chunk, "chunks": sc.chunks})
     events = []
     series = []
@@ -320,8 +338,10 @@ def run_chunk(cfg: Mapping, scenario: str, chunk: int, out_dir: Path, series_roo
                                                                "run_id": pd.Series([], dtype="int64"),
                                                                "t_s": pd.Series([], dtype=float),
                                                                "event": pd.Series([], dtype=str)})
+    out_dir = begin_outputs(out_dir, [f"events_{chunk}.parquet"], marker=f"runs_{chunk}.parquet")
     tables.write_table(ev_df, out_dir / f"events_{chunk}.parquet", metadata=meta)
     if series_root is not None:
+        remove_orphans([tables.partition_dir(series_root, sc.mission, sc.name, chunk) / "part-0.parquet"])
         if series:
             sdf = pd.concat(series, ignore_index=True)
             sunits = dict(series[0].attrs.get("units", {}))
@@ -334,37 +354,104 @@ def run_chunk(cfg: Mapping, scenario: str, chunk: int, out_dir: Path, series_roo
     return table
 
 
+def _check_table_identity(path: Path, meta: Mapping, df: pd.DataFrame, cfg: Mapping, sc: Scenario,
+                          want_hash: str, what: str) -> None:
+    """The table at ``path`` must be of scenario ``sc``, made with ``cfg`` (its config hash and
+    base seed); raises :class:`InputError` naming the file and what differs."""
+    if meta.get("scenario") != sc.name or meta.get("mission") != sc.mission:
+        raise InputError(f"{what} {str(path)!r}: table of scenario {meta.get('scenario')!r} (mission "
+                         f"{meta.get('mission')!r}), expected scenario {sc.name!r} (mission {sc.mission!r})")
+    if "scenario" in df.columns and len(df) and set(map(str, df["scenario"].unique())) != {sc.name}:
+        others = sorted(set(map(str, df["scenario"].unique())) - {sc.name})
+        raise InputError(f"{what} {str(path)!r}: holds runs of scenario(s) {', '.join(others)}, expected only {sc.name!r}")
+    seed = int(cfg["study"]["seed"])
+    if meta.get("base_seed") != seed:
+        raise InputError(f"{what} {str(path)!r}: made with base seed {meta.get('base_seed')!r}, the config's "
+                         f"study.seed is {seed}")
+    if meta.get("config_hash") != want_hash:
+        raise InputError(f"{what} {str(path)!r}: made with a different config (config_hash "
+                         f"{str(meta.get('config_hash'))[:12]}..., this config's {want_hash[:12]}...); give the "
+                         "config (and --set overrides) the chunks were run with")
+
+
+def _check_run_ids(path: Path, df: pd.DataFrame, expected: np.ndarray, what: str) -> None:
+    if "run_id" not in df.columns:
+        raise InputError(f"{what} {str(path)!r}: no run_id column (not a runs table)")
+    got = df["run_id"].to_numpy(dtype=np.int64)
+    if len(got) == len(expected) and np.array_equal(np.sort(got), expected):
+        return
+    uniq, counts = np.unique(got, return_counts=True)
+    dup = uniq[counts > 1]
+    missing = np.setdiff1d(expected, got)
+    extra = np.setdiff1d(got, expected)
+    parts = []
+    if len(dup):
+        parts.append(f"repeated run ids {', '.join(map(str, dup[:5]))}{' ...' if len(dup) > 5 else ''}")
+    if len(missing):
+        parts.append(f"missing {', '.join(map(str, missing[:5]))}{' ...' if len(missing) > 5 else ''}")
+    if len(extra):
+        parts.append(f"unexpected {', '.join(map(str, extra[:5]))}{' ...' if len(extra) > 5 else ''}")
+    span = f"{expected[0]}..{expected[-1]}" if len(expected) else "none"
+    raise InputError(f"{what} {str(path)!r}: run ids are not the expected {len(expected)} ({span}) once each: "
+                     + "; ".join(parts))
+
+
 def gather(cfg: Mapping, scenario: str, chunk_dir: Path, out_dir: Path) -> pd.DataFrame:
-    """Concatenate a scenario's chunk tables into ``runs.parquet`` and ``events.parquet``."""
+    """Concatenate a scenario's chunk tables into ``runs.parquet`` and ``events.parquet``.
+
+    Each chunk ``k`` must be chunk ``k`` of this scenario, made with this config (its
+    ``config_hash`` and base seed), and hold exactly the run ids of that chunk once each,
+    so the gathered table holds runs ``0 .. n-1`` of the scenario once each; anything else
+    is an :class:`InputError` naming the chunk file. ``events.parquet`` is written first,
+    ``runs.parquet`` last (the marker of a complete output).
+    """
     from lunarmc import tables
+    from lunarmc.io import begin_outputs
 
     sc = get_scenario(cfg, scenario)
+    n = total_runs(cfg, sc)
+    want_hash = tables.config_hash(cfg)
     chunk_dir = Path(chunk_dir)
     parts, ev_parts, units, meta = [], [], {}, {}
     for k in range(sc.chunks):
-        df, m = tables.read_table(chunk_dir / f"runs_{k}.parquet")
-        parts.append(df)
+        path = chunk_dir / f"runs_{k}.parquet"
+        df, m = tables.read_table(path)
+        _check_table_identity(path, m, df, cfg, sc, want_hash, "chunk")
+        if m.get("chunk") != k or m.get("chunks") != sc.chunks:
+            raise InputError(f"chunk {str(path)!r}: is chunk {m.get('chunk')!r} of {m.get('chunks')!r}, expected "
+                             f"chunk {k} of {sc.chunks}")
+        _check_run_ids(path, df, chunk_run_ids(n, sc.chunks, k), "chunk")
+        if len(df) or not parts:
+            parts.append(df)
         units.update(m.get("units", {}))
         meta = m
-        ev, _ = tables.read_table(chunk_dir / f"events_{k}.parquet")
+        ev_path = chunk_dir / f"events_{k}.parquet"
+        ev, em = tables.read_table(ev_path)
+        _check_table_identity(ev_path, em, ev, cfg, sc, want_hash, "chunk events")
+        if len(ev) and "run_id" in ev.columns and not set(ev["run_id"].astype("int64")) <= set(df["run_id"]):
+            raise InputError(f"chunk events {str(ev_path)!r}: events of runs that are not in {path.name}")
         if len(ev):
             ev_parts.append(ev)
+    if len(parts) > 1:
+        parts = [p for p in parts if len(p)]
     runs = pd.concat(parts, ignore_index=True).sort_values("run_id", kind="stable").reset_index(drop=True)
     extra = {k: meta[k] for k in ("inputs", "metrics", "sampler", "navigation") if k in meta}
     md = {"config": cfg, "base_seed": int(cfg["study"]["seed"]), "mission": sc.mission, "scenario": sc.name,
           "chunks": sc.chunks, **extra}
-    out_dir = Path(out_dir)
-    tables.write_table(runs, out_dir / "runs.parquet", units={c: units.get(c, "") for c in runs.columns}, metadata=md)
+    out_dir = begin_outputs(out_dir, ["events.parquet"], marker="runs.parquet")
     events = (pd.concat(ev_parts, ignore_index=True).sort_values(["run_id", "t_s"], kind="stable")
-              if ev_parts else pd.DataFrame({"scenario": [], "run_id": [], "t_s": [], "event": []}))
+              if ev_parts else pd.DataFrame({"scenario": pd.Series([], dtype=str), "run_id": pd.Series([], dtype="int64"),
+                                             "t_s": pd.Series([], dtype=float), "event": pd.Series([], dtype=str)}))
     tables.write_table(events, out_dir / "events.parquet", metadata=md)
+    tables.write_table(runs, out_dir / "runs.parquet", units={c: units.get(c, "") for c in runs.columns}, metadata=md)
     return runs
 
 
 def rerun(cfg: Mapping, mission: str, run_id: int, out_dir: Path, scenario: str | None = None) -> dict:
-    """Re-run one Monte Carlo run from its id (and hence its seed); writes ``run.json`` and ``series.parquet``."""
+    """Re-run one Monte Carlo run from its id (and hence its seed); writes ``run.parquet``, ``series.parquet``
+    (when the run has a time series) and ``run.json`` last."""
     from lunarmc import tables
-    from lunarmc.cli import write_json
+    from lunarmc.io import begin_outputs, write_json
 
     cands = [s for s in scenarios(cfg) if s.mission == mission and (scenario is None or s.name == scenario)]
     if not cands:
@@ -376,17 +463,16 @@ def rerun(cfg: Mapping, mission: str, run_id: int, out_dir: Path, scenario: str 
         raise ConfigError("run", f"run {run_id} is outside 0..{n - 1} of scenario {sc.name!r}")
     table, results, metric_units = run_runs(cfg, sc, [run_id], progress=False)
     row = table.iloc[0].to_dict()
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     res = results[0]
     doc = {"scenario": sc.name, "mission": mission, "run": {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()},
            "events": res.get("events") or []}
-    write_json(out_dir / "run.json", doc)
+    out_dir = begin_outputs(out_dir, ["run.parquet"], marker="run.json", optional=["series.parquet"])
     units, meta = _table_metadata(cfg, sc, table, metric_units)
     tables.write_table(table, out_dir / "run.parquet", units=units, metadata=meta)
     if res.get("series") is not None:
         s = res["series"]
         tables.write_table(s, out_dir / "series.parquet", units=dict(s.attrs.get("units", {})), metadata=meta)
+    write_json(out_dir / "run.json", doc)
     return doc
 
 
@@ -394,15 +480,21 @@ def scenario_stats(cfg: Mapping, scenario: str, runs_path: Path, out_dir: Path) 
     """Statistics table of a scenario (``statistics.parquet`` and ``.csv``) from its runs table.
 
     The adapter's ``STATISTICS`` says which columns are success flags and 2-D dispersions
-    (``{"success": [...], "ellipses": {name: (x, y)}}``); every metric is summarised.
+    (``{"success": [...], "ellipses": {name: (x, y)}}``); every metric is summarised. The runs
+    table must be this scenario's, made with this config, holding runs ``0 .. n-1`` once each
+    (:class:`InputError` naming ``--runs`` otherwise). ``statistics.csv`` is written last.
     """
     from lunarmc import tables
     from lunarmc.analysis.statistics import scenario_statistics
+    from lunarmc.io import begin_outputs, write_csv
     from lunarmc.mc.runcount import run_count_table
 
     sc = get_scenario(cfg, scenario)
     adapter = mission_adapter(sc.mission)
+    runs_path = Path(runs_path)
     runs, meta = tables.read_table(runs_path)
+    _check_table_identity(runs_path, meta, runs, cfg, sc, tables.config_hash(cfg), "--runs")
+    _check_run_ids(runs_path, runs, np.arange(total_runs(cfg, sc), dtype=np.int64), "--runs")
     spec = getattr(adapter, "STATISTICS", {})
     success = [c for c in spec.get("success", ()) if c in runs.columns]
     metrics = {m: u for m, u in adapter.METRICS.items() if m not in success and m in runs.columns}
@@ -411,10 +503,10 @@ def scenario_stats(cfg: Mapping, scenario: str, runs_path: Path, out_dir: Path) 
     conf = float(cfg["montecarlo"]["confidence"])
     stats = scenario_statistics(runs, sc.name, metrics=metrics, success=success,
                                 ellipses=spec.get("ellipses"), units=meta.get("units", {}), confidence=conf)
-    out_dir = Path(out_dir)
     md = {"config": cfg, "base_seed": int(cfg["study"]["seed"]), "mission": sc.mission, "scenario": sc.name}
-    tables.write_table(stats, out_dir / "statistics.parquet", metadata=md)
-    stats.to_csv(out_dir / "statistics.csv", index=False)
     rc = run_count_table(float(cfg["montecarlo"]["success_probability"]), conf, n_planned=len(runs))
-    rc.to_csv(out_dir / "run_count.csv", index=False)
+    out_dir = begin_outputs(out_dir, ["statistics.parquet", "run_count.csv"], marker="statistics.csv")
+    tables.write_table(stats, out_dir / "statistics.parquet", metadata=md)
+    write_csv(rc, out_dir / "run_count.csv")
+    write_csv(stats, out_dir / "statistics.csv")
     return stats
