@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import math
 import os
 import re
 from functools import lru_cache
@@ -29,7 +30,25 @@ SCHEMA_NAME = "config.schema.yaml"
 
 
 class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads ``1e-15`` and ``4902.8e9`` as floats (YAML 1.2 style)."""
+    """SafeLoader that also reads ``1e-15`` and ``4902.8e9`` as floats (YAML 1.2 style) and
+    rejects a key repeated in one mapping (PyYAML would silently keep the last value)."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen = {}
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    hash(key)
+                except TypeError:
+                    continue  # reported by the base class
+                if key in seen:
+                    mark = key_node.start_mark
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r} (first at line {seen[key] + 1}; YAML keeps only the "
+                                    "last, so one of them is a mistake)", mark)
+                seen[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep=deep)
 
 
 _Loader.add_implicit_resolver(
@@ -93,8 +112,25 @@ def _validator_with_defaults():
     return validators.extend(base, {"properties": set_defaults})
 
 
-def validate_config(cfg: dict) -> dict:
+def _check_finite(node: Any, path: list) -> None:
+    """Every number of a config must be finite (the schema's ``number`` admits NaN and inf)."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            _check_finite(v, path + [k])
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            _check_finite(v, path + [i])
+    elif isinstance(node, float) and not math.isfinite(node):
+        raise ConfigError(_dotted(path), f"expected a finite number, got {node!r}")
+
+
+def validate_config(cfg: dict, _scenario_overrides: bool = True) -> dict:
     """Validate ``cfg`` in place against the schema (filling defaults) and return it.
+
+    Then the semantic checks (:mod:`lunarmc.config_checks`, registered by each mission) run,
+    and every Monte Carlo scenario's own config (the study config with the scenario's
+    ``overrides`` applied) is validated the same way, so a bad override is reported here,
+    naming the scenario, not in its chunk job.
 
     Raises
     ------
@@ -102,6 +138,9 @@ def validate_config(cfg: dict) -> dict:
         naming the dotted path of the first offending field (an unknown key is
         reported at its own path).
     """
+    if not isinstance(cfg, dict):
+        raise ConfigError("", f"expected a mapping at the top level, got a {type(cfg).__name__}")
+    _check_finite(cfg, [])
     schema = load_schema()
     cls = _validator_with_defaults()
     # Fill defaults first in a loop: nested objects that get defaulted must be
@@ -120,7 +159,21 @@ def validate_config(cfg: dict) -> dict:
             raise ConfigError(_dotted(path + [missing]), "required field is missing")
         raise ConfigError(_dotted(path), err.message)
     _check_semantics(cfg)
+    if _scenario_overrides:
+        _check_scenario_overrides(cfg)
     return cfg
+
+
+def _check_scenario_overrides(cfg: dict) -> None:
+    """Validate each scenario's config (the study config with its overrides) by the same rules."""
+    for i, sc in enumerate((cfg.get("montecarlo") or {}).get("scenarios") or []):
+        if not sc.get("overrides"):
+            continue
+        where = f"montecarlo.scenarios.{i}.overrides"
+        try:
+            validate_config(apply_overrides(copy.deepcopy(cfg), sc["overrides"]), _scenario_overrides=False)
+        except ConfigError as exc:
+            raise ConfigError(where, f"scenario {sc.get('name')!r}: {exc}") from None
 
 
 def _check_semantics(cfg: dict) -> None:
@@ -141,7 +194,7 @@ def parse_override(item: str) -> tuple[list[str], Any]:
     try:
         value = yaml_load(raw) if raw.strip() != "" else None
     except yaml.YAMLError as exc:
-        raise ConfigError(key, f"override value {raw!r} is not valid YAML ({exc.__class__.__name__})") from None
+        raise ConfigError(key, f"override value {raw!r} is not valid YAML: {_yaml_error_line(exc)}") from None
     return key.split("."), value
 
 
@@ -173,19 +226,46 @@ def apply_overrides(cfg: dict, overrides: Iterable[str]) -> dict:
     return cfg
 
 
+def _yaml_error_line(exc: yaml.YAMLError) -> str:
+    """One line for a YAML error: problem and line/column."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+    return f"{problem}{where}"
+
+
 def read_yaml(path: str | os.PathLike) -> dict:
+    """Read a study config file strictly: it must exist, be a UTF-8 text file holding a YAML
+    mapping at the top level (an empty file is an error: write ``{}`` for all defaults), with
+    no key repeated in a mapping. Raises :class:`ConfigError` naming the file."""
     p = Path(path)
+    if p.is_dir():
+        raise ConfigError("", f"config file {str(p)!r} is a folder, expected a YAML file")
     if not p.is_file():
         raise ConfigError("", f"config file {str(p)!r} does not exist")
     try:
-        with open(p, encoding="utf-8") as fh:
-            data = yaml_load(fh)
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError("", f"config file {str(p)!r} cannot be read ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError("", f"config file {str(p)!r} is not a text file (not UTF-8), expected YAML") from None
+    if "\x00" in text:
+        raise ConfigError("", f"config file {str(p)!r} is not a text file (holds NUL bytes), expected YAML")
+    try:
+        data = yaml_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError("", f"config file {str(p)!r} is not valid YAML: {exc}") from None
+        raise ConfigError("", f"config file {str(p)!r} is not valid YAML: {_yaml_error_line(exc)}") from None
     if data is None:
-        data = {}
+        raise ConfigError("", f"config file {str(p)!r} is empty; a study config is a YAML mapping "
+                              "(write {} for all defaults)")
     if not isinstance(data, dict):
-        raise ConfigError("", f"config file {str(p)!r} must hold a mapping at the top level")
+        raise ConfigError("", f"config file {str(p)!r} must hold a mapping at the top level, "
+                              f"got a {type(data).__name__}")
+    bad = [k for k in data if not isinstance(k, str)]
+    if bad:
+        raise ConfigError(str(bad[0]), f"config file {str(p)!r}: top-level keys must be names, got {bad[0]!r}")
     return data
 
 

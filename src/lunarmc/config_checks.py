@@ -1,20 +1,46 @@
-"""Semantic config checks beyond the JSON schema (each raises ConfigError with a dotted path)."""
+"""Registry of the semantic config checks beyond the JSON schema (each raises ConfigError with a
+dotted path).
+
+The registry imports nothing of lunarmc but the errors. Each mission registers its own checks
+from a leaf module of its package (:data:`CHECK_MODULES`, which imports only this registry,
+:mod:`lunarmc.errors` and :mod:`lunarmc.constants`); :func:`check_all` imports those modules on
+first use. So ``lunarmc.config`` -> ``lunarmc.config_checks`` never reaches the mission models,
+and there is no import cycle.
+"""
 
 from __future__ import annotations
 
+from importlib import import_module
+
 from lunarmc.errors import ConfigError
 
+#: Leaf modules that register checks when imported (in order; the first failing check is reported).
+CHECK_MODULES = ("lunarmc.mc.checks", "lunarmc.descent.checks", "lunarmc.rendezvous.checks")
+
 _CHECKS = []
+_loaded = False
 
 
 def register(func):
-    """Register a check ``func(cfg) -> None``; mission modules add their own."""
-    _CHECKS.append(func)
+    """Register a check ``func(cfg) -> None`` (raises ConfigError); returns ``func``."""
+    if func not in _CHECKS:
+        _CHECKS.append(func)
     return func
 
 
+def load_check_modules() -> None:
+    """Import :data:`CHECK_MODULES` (once) so their checks are registered."""
+    global _loaded
+    if not _loaded:
+        for name in CHECK_MODULES:
+            import_module(name)
+        _loaded = True
+
+
 def check_all(cfg: dict) -> None:
-    for check in _CHECKS:
+    """Run every registered check on a schema-validated config (defaults filled)."""
+    load_check_modules()
+    for check in list(_CHECKS):
         check(cfg)
 
 
@@ -26,22 +52,3 @@ def _check_propagate(cfg: dict) -> None:
     init = prop.get("initial", {})
     if init.get("type") == "state" and ("r_mci_m" not in init or "v_mci_mps" not in init):
         raise ConfigError("propagate.initial", "type 'state' needs r_mci_m and v_mci_mps")
-
-
-@register
-def _check_montecarlo(cfg: dict) -> None:
-    from lunarmc.mc.dispersions import check_error_source_config
-
-    check_error_source_config(cfg)
-    names = [s["name"] for s in cfg.get("montecarlo", {}).get("scenarios", [])]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise ConfigError("montecarlo.scenarios", f"scenario names must be unique, repeated: {', '.join(dup)}")
-
-
-@register
-def _check_rendezvous(cfg: dict) -> None:
-    if "rendezvous" in cfg:
-        from lunarmc.rendezvous.simulate import check_config
-
-        check_config(cfg)

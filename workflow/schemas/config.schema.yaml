@@ -79,6 +79,15 @@ $defs:
     items: {type: number, minimum: 0, maximum: 360}
     minItems: 2
     maxItems: 2
+  linear_coefficients:
+    description: input column -> coefficient, merged onto the linear toy's defaults
+    type: object
+    additionalProperties: false
+    properties:
+      a: {type: number}
+      b.u_mps: {type: number}
+      b.v_mps: {type: number}
+      c: {type: number}
   vec3:
     type: array
     items: {type: number}
@@ -91,8 +100,9 @@ properties:
     default: {}
     properties:
       name:
+        description: "folder name of the study under paths.results_dir: letters, digits, '_', '-' and '.', not starting with '.' (no '..', no '/')"
         type: string
-        pattern: "^[A-Za-z0-9_.-]+$"
+        pattern: "^[A-Za-z0-9_-][A-Za-z0-9_.-]*$"
         default: default
       description: {type: string, default: ""}
       missions:
@@ -192,9 +202,26 @@ properties:
         enum: [truth, onboard]
         default: truth
   toy:
-    description: settings of the analytic toy missions (ishigami, linear) used to test the study machinery
+    description: settings of the analytic toy missions (ishigami, linear) used to test the study machinery (lunarmc.mc.toy)
     type: object
+    additionalProperties: false
     default: {}
+    properties:
+      ishigami:
+        type: object
+        additionalProperties: false
+        properties:
+          a: {type: number, description: "coefficient a of sin^2 x2 (default 7)"}
+          b: {type: number, description: "coefficient b of x3^4 sin x1 (default 0.1)"}
+          delay_s: {type: number, minimum: 0, description: wall-clock delay per run (tests interrupt a study with it)}
+      linear:
+        type: object
+        additionalProperties: false
+        properties:
+          coefficients_y: {$ref: "#/$defs/linear_coefficients"}
+          coefficients_z: {$ref: "#/$defs/linear_coefficients"}
+          offset_m: {type: number, description: offset of y when the offset_model mismatch is on (default 0.75)}
+          fail_above_m: {type: [number, "null"], description: a run with y above it fails (constraint_missed)}
   montecarlo:
     type: object
     additionalProperties: false

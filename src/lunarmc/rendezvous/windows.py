@@ -43,6 +43,8 @@ from dataclasses import dataclass, asdict
 import numpy as np
 
 from lunarmc.errors import ConfigError
+from lunarmc.rendezvous.checks import (DEFAULT_MANEUVER_RANGES_DEG, DEFAULT_RANGES_DEG,  # noqa: F401 (re-exported)
+                                       DEFAULT_STATIONS, parse_ranges)
 from lunarmc.rendezvous._kepler import kepler_propagate, lambda_to_u, mean_motion, u_to_lambda
 from lunarmc.rendezvous.elements import TWO_PI, wrap_2pi
 from lunarmc.rendezvous.trajectory import FiniteBurnModel, Flight, elements_mce, to_mce
@@ -62,47 +64,6 @@ __all__ = [
     "optimizer_bounds",
     "check_timelines",
 ]
-
-#: Default ground stations (see the module docstring for the sources).
-DEFAULT_STATIONS = (
-    {"name": "Kashi", "lat_deg": 38.4214, "lon_deg": 76.7144, "height_m": 0.0},
-    {"name": "Jiamusi", "lat_deg": 46.4939, "lon_deg": 130.7706, "height_m": 0.0},
-    {"name": "Neuquen", "lat_deg": -38.1914, "lon_deg": -70.1495, "height_m": 0.0},
-)
-#: Tracking-visible u ranges (deg, MCE), rendezvous.md.
-DEFAULT_RANGES_DEG = {"1": [59.0, 279.0], "2": [52.0, 285.0], "3": [57.0, 290.0], "4": [64.0, 297.0]}
-#: Whole-maneuver-visible u ranges (deg, MCE), rendezvous.md.
-DEFAULT_MANEUVER_RANGES_DEG = {"1": [104.0, 276.0], "2": [97.0, 282.0], "3": [100.0, 287.0], "4": [106.0, 293.0]}
-
-
-def parse_ranges(ranges, path: str):
-    """Validate ``{1..4: [lo, hi]}`` (keys int or str, degrees) -> ``{0..3: (lo, hi) rad}``.
-
-    Raises
-    ------
-    ConfigError
-        Naming ``path.<k>`` for a missing maneuver, a malformed pair, ``lo >= hi`` or a
-        range outside [0, 360].
-    """
-    if not isinstance(ranges, dict):
-        raise ConfigError(path, "expected a mapping {1: [lo, hi], 2: ..., 3: ..., 4: ...} in degrees")
-    norm = {str(k): v for k, v in ranges.items()}
-    out = {}
-    for k in ("1", "2", "3", "4"):
-        if k not in norm:
-            raise ConfigError(f"{path}.{k}", "missing the range of this maneuver")
-        v = norm[k]
-        if not (isinstance(v, (list, tuple)) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v)):
-            raise ConfigError(f"{path}.{k}", f"expected [lo_deg, hi_deg], got {v!r}")
-        lo, hi = float(v[0]), float(v[1])
-        if not (0.0 <= lo < hi <= 360.0):
-            raise ConfigError(f"{path}.{k}", f"expected 0 <= lo < hi <= 360 deg, got [{lo}, {hi}]")
-        out[int(k) - 1] = (math.radians(lo), math.radians(hi))
-    extra = sorted(set(norm) - {"1", "2", "3", "4"})
-    if extra:
-        raise ConfigError(f"{path}.{extra[0]}", "unknown maneuver (expected keys 1, 2, 3, 4)")
-    return out
-
 
 def time_at_u(t_ref, x_ref_mci, U_ref, U, mu):
     """Time at which the osculating Kepler orbit of ``x_ref`` reaches unwrapped ``U``."""
