@@ -28,13 +28,17 @@ $(STAMP): pyproject.toml $(CONSTRAINTS)
 
 setup: $(STAMP)
 
+# The config is validated by the CLI first: a config file Snakemake cannot parse at all (empty,
+# binary) would otherwise stop Snakemake with a message that does not name the file.
 study: setup
+	$(BIN)/lunarmc config validate --config $(CONFIG)
 	$(BIN)/snakemake --cores $(CORES) --configfile $(CONFIG)
 	@name=$$($(BIN)/lunarmc config show --config $(CONFIG) | $(BIN)/python -c 'import json,sys; print(json.load(sys.stdin)["study"]["name"])'); \
 	  $(BIN)/snakemake --cores 1 --configfile $(CONFIG) --report results/$$name/report.html && \
 	  echo "report: results/$$name/report.md and results/$$name/report.html"
 
 dry-run: setup
+	$(BIN)/lunarmc config validate --config $(CONFIG)
 	$(BIN)/snakemake --cores $(CORES) --configfile $(CONFIG) --dry-run
 
 lint: setup

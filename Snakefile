@@ -1,7 +1,9 @@
 # lunarmc study workflow. Run with `make study` (or `snakemake --cores all`).
 # Rules are thin: each calls the lunarmc CLI or a short script; no physics here.
-
-configfile: "config/default.yaml"
+# The study config is `--configfile FILE` (default config/default.yaml), read and validated by
+# lunarmc itself in workflow/rules/common.smk: the DAG runs exactly what
+# `lunarmc config show --config FILE` prints (no `configfile:` here: Snakemake would merge the
+# given file onto it).
 
 
 report: "workflow/report/workflow.rst"

@@ -276,6 +276,65 @@ def load_config(path: str | os.PathLike | None = None, overrides: Iterable[str] 
     return validate_config(cfg)
 
 
+#: The study config the workflow reads when Snakemake gets no ``--configfile``.
+DEFAULT_STUDY_CONFIG = "config/default.yaml"
+
+
+def _typed_leaves(node: Any) -> Any:
+    """Snakemake parses nested ``--config`` values with YAML's BaseLoader (every leaf a string):
+    re-read each string leaf as YAML with this module's loader, as ``--set`` does."""
+    if isinstance(node, dict):
+        return {k: _typed_leaves(v) for k, v in node.items()}
+    if isinstance(node, list):
+        return [_typed_leaves(v) for v in node]
+    if isinstance(node, str):
+        try:
+            return yaml_load(node) if node.strip() else node
+        except yaml.YAMLError:
+            return node
+    return node
+
+
+def merge_config(base: dict, over: Mapping) -> dict:
+    """Merge ``over`` onto ``base`` in place: mappings recursively, anything else replaced (the
+    rule of Snakemake's ``--config``)."""
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(base.get(k), dict):
+            merge_config(base[k], v)
+        else:
+            base[k] = copy.deepcopy(v)
+    return base
+
+
+def workflow_config(configfiles: Iterable[str | os.PathLike] = (), cli_config: Mapping | None = None,
+                    default_file: str | os.PathLike = DEFAULT_STUDY_CONFIG) -> tuple[dict, Path]:
+    """The config the Snakemake workflow runs: exactly what ``lunarmc config show --config FILE``
+    gives for the same file.
+
+    ``FILE`` is the one ``--configfile`` given to Snakemake (more than one is an error: the CLI
+    reads one file), else ``default_file``. It is read with :func:`read_yaml` (strict: no
+    duplicate keys, not empty) and nothing else is merged in (Snakemake alone would merge a
+    ``--configfile`` onto the Snakefile's own ``configfile:``). Snakemake's ``--config
+    key=value`` entries (``cli_config``, already parsed by Snakemake) are merged onto it
+    recursively, their string leaves typed as YAML like ``--set`` values; then the result is
+    validated (:func:`validate_config`).
+
+    Returns
+    -------
+    (dict, pathlib.Path)
+        The validated config and the file it was read from.
+    """
+    files = [Path(f) for f in configfiles or ()]
+    if len(files) > 1:
+        raise ConfigError("", f"give one --configfile (got {len(files)}: {', '.join(map(str, files))}); the study "
+                              "config is one file, as for `lunarmc --config FILE`")
+    path = files[0] if files else Path(default_file)
+    cfg = read_yaml(path)
+    if cli_config:
+        merge_config(cfg, _typed_leaves(dict(cli_config)))
+    return validate_config(cfg), path
+
+
 def data_dir(cfg: Mapping) -> Path:
     env = os.environ.get("LUNARMC_DATA_DIR")
     return Path(env) if env else Path(cfg.get("paths", {}).get("data_dir", "../shared/data"))

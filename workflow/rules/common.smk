@@ -1,4 +1,4 @@
-# Config validation (once, before any job) and helpers shared by every rule file.
+# Config resolution and validation (once, before any job) and helpers shared by every rule file.
 import os
 import shlex
 import sys
@@ -7,6 +7,26 @@ from snakemake.utils import min_version, validate
 
 min_version("9.0")
 
+try:
+    from lunarmc.config import workflow_config as _workflow_config
+    from lunarmc.errors import InputError as _InputError
+except ImportError as _exc:  # all jobs run the package: say so before any of them
+    raise ImportError(f"lunarmc is not importable by the Python running Snakemake ({sys.executable}); "
+                      "`make study` builds the virtualenv and runs Snakemake from it") from _exc
+
+# The study config is read by lunarmc, not merged by Snakemake: the one --configfile (default
+# config/default.yaml), strictly (duplicate keys, unknown keys, an empty file are errors), with
+# the --config key=value entries merged on, then validated with the schema and every semantic
+# check of the package (lunarmc.config.workflow_config). The DAG therefore resolves exactly what
+# `lunarmc config show --config FILE` gives. A bad config stops here, before any job, with the
+# package's one-line message (exit status 1, Snakemake's for a workflow error).
+try:
+    _resolved, LUNARMC_CONFIG_FILE = _workflow_config(workflow.config_settings.configfiles,
+                                                      workflow.config_settings.config)
+except _InputError as _exc:
+    raise WorkflowError(f"lunarmc: error: {_exc}") from None
+config.clear()
+config.update(_resolved)
 
 validate(config, "../schemas/config.schema.yaml")
 
@@ -16,16 +36,6 @@ RESULTS = f"{config['paths']['results_dir']}/{STUDY}"
 LOGS = f"{RESULTS}/logs"
 BENCH = f"{RESULTS}/benchmarks"
 RESOLVED_CONFIG = f"{RESULTS}/config.yaml"
-
-# Semantic checks of the package (beyond the schema), also before any job runs.
-try:
-    from lunarmc.config import validate_config as _lunarmc_validate
-except ImportError as _exc:  # all jobs run the package: say so before any of them
-    raise ImportError(f"lunarmc is not importable by the Python running Snakemake ({sys.executable}); "
-                      "`make study` builds the virtualenv and runs Snakemake from it") from _exc
-import copy as _copy
-
-_lunarmc_validate(_copy.deepcopy(config))
 
 # Lint note (kept on purpose): `snakemake --lint` asks for a conda env or container per rule.
 # lunarmc rules run in the project's virtualenv, which `make` builds from the exact versions
