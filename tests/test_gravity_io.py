@@ -200,9 +200,12 @@ def test_error_cases(tmp_path):
     # D exponents parse like E exponents
     p = tmp_path / "d.cof"
     p.write_text("\n".join(ln.replace("e-", "D-").replace("e+", "D+") for ln in lines) + "\n")
-    f_d, f_e = read_gmat_cof(p), read_gmat_cof(data("LP165P.cof"), nmax=5)
-    assert f_d.nmax == 165  # header says 165; rows only to degree 5
-    assert np.array_equal(f_d.C[:6, :6], f_e.C) and np.array_equal(f_d.S[:6, :6], f_e.S)
+    f_d, f_e = read_gmat_cof(p, nmax=5), read_gmat_cof(data("LP165P.cof"), nmax=5)
+    assert np.array_equal(f_d.C, f_e.C) and np.array_equal(f_d.S, f_e.S)
+    # the header says 165 but the rows stop at degree 7: used to its full degree the file is
+    # incomplete, an error naming the first missing coefficient (not a field of zeros)
+    with pytest.raises(ValueError, match=r"d\.cof'.*missing, first n=8 m=0"):
+        read_gmat_cof(p)
     # table: bad row, line number reported
     p = tmp_path / "t.txt"
     p.write_text("2 0 -9e-5 0\n2 1 1e-9\n")

@@ -36,7 +36,7 @@ def load_gravity(cfg: Mapping, which: str = "truth"):
     error naming the field and file when ``missing_file: error``. The returned field is
     truncated to ``degree``; a degree above what the file holds is an error.
     """
-    from lunarmc.gravity.io import builtin_low_degree_field, read_gravity_field
+    from lunarmc.gravity.io import DegreeError, builtin_low_degree_field, read_gravity_field
 
     g = cfg["gravity"][which]
     path = resolve_path(cfg, g.get("file"))
@@ -46,16 +46,24 @@ def load_gravity(cfg: Mapping, which: str = "truth"):
     if path is None:
         field = builtin_low_degree_field()
         note = "no file configured: built-in field"
-    elif not path.is_file():
+    elif path.exists() and not path.is_file():
+        # missing_file: builtin is for a file that is not there; something else at the path
+        # (a folder) is a mistake to report, not to paper over with the built-in field
+        raise ConfigError(f"{key}.file", f"gravity file {str(path)!r} is a folder, expected a coefficient file")
+    elif not path.exists():
         if g.get("missing_file", "builtin") == "error":
             raise ConfigError(f"{key}.file", f"gravity file {str(path)!r} does not exist")
         field = builtin_low_degree_field()
         note = f"configured file {str(path)!r} not found: built-in field used instead"
         warnings.warn(f"{key}: {note}", stacklevel=2)
     else:
+        # read to the degree used: the reader checks every coefficient up to it is there
         try:
             field = read_gravity_field(path, format=g.get("format", "auto"), gm_m3ps2=g.get("gm_m3ps2"),
-                                       r_ref_m=g.get("r_ref_m"))
+                                       r_ref_m=g.get("r_ref_m"), nmax=degree)
+        except DegreeError as exc:
+            raise ConfigError(f"{key}.degree", f"degree {degree} is above the field's degree {exc.available} "
+                                               f"({path})") from None
         except InputError as exc:
             raise ConfigError(f"{key}.file", str(exc)) from None
     if degree > field.nmax:

@@ -49,6 +49,14 @@ BUILTIN_R_REF_M = 1738.0e3
 FORMATS = ("auto", "gmat_cof", "shadr", "nmcs")
 
 
+class DegreeError(InputError):
+    """A degree above what a field holds was requested (``available``: the field's degree)."""
+
+    def __init__(self, message: str, available: int):
+        super().__init__(message)
+        self.available = int(available)
+
+
 @functools.lru_cache(maxsize=8)
 def harmonic_table(nmax):
     """Cached :func:`lunarmc.core.harmonics.sh_prepare` table for degree ``nmax``.
@@ -180,9 +188,9 @@ class GravityField:
         """
         nmax = int(nmax)
         if nmax > self.nmax or nmax < 0:
-            raise InputError(
+            raise DegreeError(
                 f"gravity field '{self.name}' ({self.source}): degree {nmax} requested, "
-                f"but the field has degree {self.nmax}"
+                f"but the field has degree {self.nmax}", self.nmax
             )
         mmax = nmax if mmax is None else int(mmax)
         if mmax > nmax or mmax < 0:
@@ -304,6 +312,8 @@ class GravityField:
 
 def _read_lines(path, what):
     p = Path(os.fspath(path))
+    if p.is_dir():
+        raise InputError(f"gravity file '{p}': is a folder ({what} file expected)")
     if not p.is_file():
         raise InputError(f"gravity file '{p}': not found ({what} expected)")
     try:
@@ -319,6 +329,8 @@ def _num(token):
 
 
 _INT_RE = re.compile(r"^[+-]?\d+$")
+#: A coefficient of a GMAT .cof row: mantissa with a decimal point and an exponent (E or D).
+_COF_NUM_RE = re.compile(r"^[+-]?(\d+\.\d*|\.\d+)[EeDd][+-]?\d+$")
 
 
 def _is_int(token):
@@ -363,14 +375,36 @@ def _assemble(p, rows, nmax_file, what):
     if C[0, 0] == 0.0:
         C[0, 0] = 1.0
         notes.append("C00 set to 1 (" + ("file gives 0" if seen[0, 0] else "absent in file") + ")")
-    return C, S, sC, sS, N, notes
+    return C, S, sC, sS, N, notes, seen
 
 
-def _finish(field, nmax, gm_m3ps2, r_ref_m):
+def _require_complete(p, field, seen):
+    """Every coefficient of degree 2..nmax and order 0..min(n, mmax) of ``field`` must have been
+    read (``seen``); degrees 0 and 1 may be absent (C00 = 1, the degree-1 terms vanish in a
+    centre-of-mass frame). A file cut short, or with rows missing, is an InputError naming it."""
+    n_max, m_max = int(field.nmax), int(field.mmax)
+    if n_max < 2:
+        return field
+    n = np.arange(n_max + 1)[:, None]
+    m = np.arange(n_max + 1)[None, :]
+    want = (n >= 2) & (m <= n) & (m <= m_max)
+    missing = want & ~seen[: n_max + 1, : n_max + 1]
+    if missing.any():
+        rows, cols = np.nonzero(missing)
+        k = np.lexsort((cols, rows))[0]
+        raise InputError(
+            f"gravity file '{p}': {int(missing.sum())} of the {int(want.sum())} coefficients up to degree "
+            f"{n_max} and order {m_max} are missing, first n={int(rows[k])} m={int(cols[k])} (file cut "
+            f"short or rows lost?); a field used to degree {n_max} needs all of them"
+        )
+    return field
+
+
+def _finish(p, field, seen, nmax, gm_m3ps2, r_ref_m):
     field = field.with_gm_r(gm_m3ps2, r_ref_m)
     if nmax is not None:
         field = field.truncated(nmax)
-    return field
+    return _require_complete(p, field, seen)
 
 
 def read_gmat_cof(path, nmax=None, gm_m3ps2=None, r_ref_m=None):
@@ -392,8 +426,9 @@ def read_gmat_cof(path, nmax=None, gm_m3ps2=None, r_ref_m=None):
     Raises
     ------
     ValueError
-        Missing file, no ``POTFIELD`` header, an unparsable row (file and line named),
-        an unnormalised file (flag 0), or ``nmax`` above the file's degree.
+        Missing file, no ``POTFIELD`` header, an unparsable, malformed or truncated row (file
+        and line named), an unnormalised file (flag 0), ``nmax`` above the file's degree, or a
+        coefficient missing up to the degree and order used (``nmax``, default the file's).
     """
     p, lines = _read_lines(path, "GMAT .cof")
     header = None
@@ -428,16 +463,25 @@ def read_gmat_cof(path, nmax=None, gm_m3ps2=None, r_ref_m=None):
         if key == "RECOEF":
             if header is None:
                 raise InputError(f"gravity file '{p}', line {lineno}: RECOEF before POTFIELD header")
+            text = line.rstrip()
             try:
                 n = int(line[8:11])
                 m = int(line[11:14])
-                c = _num(line[17:38])
+                c_txt = line[17:38].strip()
                 s_txt = line[38:59].strip()
+                # a well-formed row fills the C field (to col 38), and the S field (to col 59)
+                # for m > 0; a number cut short is not one (a row cut mid-line must not read as
+                # a smaller coefficient)
+                if len(text) < 38 or not _COF_NUM_RE.match(c_txt) or (m > 0 and (len(text) < 59 or not s_txt)) \
+                        or (s_txt and not _COF_NUM_RE.match(s_txt)) or len(text) > 59 and text[59:].strip():
+                    raise ValueError
+                c = _num(c_txt)
                 s = _num(s_txt) if s_txt else 0.0
             except ValueError:
                 raise InputError(
-                    f"gravity file '{p}', line {lineno}: cannot parse RECOEF row {line.strip()!r} "
-                    "(n cols 9-11, m 12-14, C 18-38, S 39-59)"
+                    f"gravity file '{p}', line {lineno}: malformed or truncated RECOEF row {line.strip()!r} "
+                    "(expected n cols 9-11, m 12-14, C cols 18-38, S cols 39-59 (blank only for m = 0), "
+                    "numbers with an exponent)"
                 ) from None
             rows.append((lineno, n, m, c, s, None, None))
             continue
@@ -447,12 +491,12 @@ def read_gmat_cof(path, nmax=None, gm_m3ps2=None, r_ref_m=None):
     if header is None:
         raise InputError(f"gravity file '{p}': no POTFIELD header line (is it a GMAT .cof file?)")
     deg, order, gm, r_ref, _norm = header
-    C, S, _, _, N, notes = _assemble(p, rows, deg, "POTFIELD header")
+    C, S, _, _, N, notes, seen = _assemble(p, rows, deg, "POTFIELD header")
     field = GravityField(
         name=p.stem, gm_m3ps2=gm, r_ref_m=r_ref, C=C, S=S, nmax=N, source=str(p),
         mmax=min(order, N), format="gmat_cof", file_nmax=N, notes=tuple(notes),
     )
-    return _finish(field, nmax, gm_m3ps2, r_ref_m)
+    return _finish(p, field, seen, nmax, gm_m3ps2, r_ref_m)
 
 
 def _split(line):
@@ -488,8 +532,9 @@ def read_shadr(path, nmax=None, gm_m3ps2=None, r_ref_m=None):
     ref_lon_deg, ref_lat_deg`` (normalisation state 1 = fully normalised). Rows:
     ``n, m, C, S[, sigma_C, sigma_S]``; the formal sigmas are kept when every row has them.
 
-    Parameters and errors as :func:`read_gmat_cof`; an unnormalised (state 0) or
-    otherwise-normalised file raises ``ValueError`` naming the file.
+    Parameters and errors as :func:`read_gmat_cof` (every coefficient up to the degree
+    used must be present); an unnormalised (state 0) or otherwise-normalised file raises
+    ``ValueError`` naming the file.
     """
     p, lines = _read_lines(path, "PDS SHADR")
     header = None
@@ -524,7 +569,7 @@ def read_shadr(path, nmax=None, gm_m3ps2=None, r_ref_m=None):
     if header is None:
         raise InputError(f"gravity file '{p}': empty (no SHADR header line)")
     r_km, gm_km, deg, order, ref = header
-    C, S, sC, sS, N, notes = _assemble(p, rows, deg, "SHADR header")
+    C, S, sC, sS, N, notes, seen = _assemble(p, rows, deg, "SHADR header")
     if ref and any(abs(v) > 0.0 for v in ref):
         notes.append(f"SHADR reference lon/lat = {ref[0]}, {ref[1]} deg (not applied)")
     field = GravityField(
@@ -532,7 +577,7 @@ def read_shadr(path, nmax=None, gm_m3ps2=None, r_ref_m=None):
         source=str(p), sigma_C=sC, sigma_S=sS, mmax=min(order, N), format="shadr",
         file_nmax=N, notes=tuple(notes),
     )
-    return _finish(field, nmax, gm_m3ps2, r_ref_m)
+    return _finish(p, field, seen, nmax, gm_m3ps2, r_ref_m)
 
 
 _STK_KEYS = {"stk.v.", "model", "degree", "order", "gm", "refdistance", "normalized", "begin"}
@@ -569,7 +614,8 @@ def read_nmcs_table(path, gm_m3ps2=None, r_ref_m=None, nmax=None):
     ------
     ValueError
         Missing file, unparsable row (file and line named), missing GM/R, an STK header
-        saying ``Normalized No``, or ``nmax`` above the table's degree.
+        saying ``Normalized No``, ``nmax`` above the table's degree, or a coefficient of
+        degree >= 2 missing up to the degree used.
     """
     p, lines = _read_lines(path, "n m C S table")
     gm = r_ref = None
@@ -634,14 +680,12 @@ def read_nmcs_table(path, gm_m3ps2=None, r_ref_m=None, nmax=None):
             f"gravity file '{p}' has no GM/reference-radius header; pass {missing} "
             "(e.g. gravity.*.gm_m3ps2 / r_ref_m in the config)"
         )
-    C, S, sC, sS, N, notes = _assemble(p, rows, deg, "header")
+    C, S, sC, sS, N, notes, seen = _assemble(p, rows, deg, "header")
     field = GravityField(
         name=p.stem, gm_m3ps2=gm, r_ref_m=r_ref, C=C, S=S, nmax=N, source=str(p),
         sigma_C=sC, sigma_S=sS, format=fmt, file_nmax=N, gm_r_from=gm_from, notes=tuple(notes),
     )
-    if nmax is not None:
-        field = field.truncated(nmax)
-    return field
+    return _finish(p, field, seen, nmax, None, None)
 
 
 def _sniff(p, lines):
