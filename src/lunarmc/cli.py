@@ -8,9 +8,7 @@ message naming the bad field or file (``--debug`` shows the traceback instead).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 from typing import Callable
 
 from lunarmc import __version__

@@ -9,6 +9,39 @@ from pathlib import Path
 from lunarmc.cli import command
 
 
+def _out_dir(value: str) -> str:
+    """argparse type of ``--out DIR``: an existing file there is an error (exit 2) before any work."""
+    import argparse
+
+    p = Path(value)
+    if p.exists() and not p.is_dir():
+        raise argparse.ArgumentTypeError(f"{value!r} is an existing file, expected a folder for the outputs")
+    return value
+
+
+def _out_file(value: str) -> str:
+    """argparse type of ``--out FILE``: an existing folder there is an error (exit 2)."""
+    import argparse
+
+    if Path(value).is_dir():
+        raise argparse.ArgumentTypeError(f"{value!r} is a folder, expected a file name")
+    return value
+
+
+def _probability(value: str) -> float:
+    """argparse type of a probability strictly between 0 and 1."""
+    import argparse
+    import math
+
+    try:
+        v = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a probability in (0, 1), got {value!r}") from None
+    if not (math.isfinite(v) and 0.0 < v < 1.0):
+        raise argparse.ArgumentTypeError(f"expected a probability in (0, 1), got {value}")
+    return v
+
+
 @command("config", "show", help="print the validated config (defaults filled in) as JSON")
 def _config_show_args(p):
     pass
@@ -32,7 +65,7 @@ def _config_validate(args, cfg):
 
 @command("propagate", help="propagate the configured initial state; writes final_state.json and trajectory.parquet")
 def _propagate_args(p):
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--out", required=True, metavar="DIR", type=_out_dir, help="output folder")
 
 
 @_propagate_args.register
@@ -46,7 +79,7 @@ def _propagate(args, cfg):
 
 @command("verify", help="check the dynamics core against independent references; writes propagation_checks.*")
 def _verify_args(p):
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--out", required=True, metavar="DIR", type=_out_dir, help="output folder")
 
 
 @_verify_args.register
@@ -67,7 +100,8 @@ def _mc_common(p):
 def _mc_chunk_args(p):
     _mc_common(p)
     p.add_argument("--chunk", type=int, required=True, help="chunk index, 0-based")
-    p.add_argument("--out", required=True, metavar="DIR", help="folder for runs_<chunk>.parquet and events_<chunk>.parquet")
+    p.add_argument("--out", required=True, metavar="DIR", type=_out_dir,
+                   help="folder for runs_<chunk>.parquet and events_<chunk>.parquet")
     p.add_argument("--series-root", metavar="DIR", help="root of the hive-partitioned time-series dataset")
     p.add_argument("--no-progress", action="store_true")
 
@@ -86,7 +120,7 @@ def _mc_chunk(args, cfg):
 def _mc_gather_args(p):
     _mc_common(p)
     p.add_argument("--chunk-dir", required=True, metavar="DIR")
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR", type=_out_dir)
 
 
 @_mc_gather_args.register
@@ -101,7 +135,7 @@ def _mc_gather(args, cfg):
 def _mc_stats_args(p):
     _mc_common(p)
     p.add_argument("--runs", required=True, metavar="FILE")
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR", type=_out_dir)
 
 
 @_mc_stats_args.register
@@ -117,7 +151,7 @@ def _mc_rerun_args(p):
     p.add_argument("--mission", required=True, choices=["descent", "rendezvous", "ishigami", "linear"])
     p.add_argument("--run", type=int, required=True, help="run id")
     p.add_argument("--scenario", help="scenario name (default: the first of the mission)")
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR", type=_out_dir)
 
 
 @_mc_rerun_args.register
@@ -131,8 +165,8 @@ def _mc_rerun(args, cfg):
 
 @command("mc", "runcount", help="runs needed to demonstrate a success probability at a confidence")
 def _mc_runcount_args(p):
-    p.add_argument("--p", type=float, help="success probability (default montecarlo.success_probability)")
-    p.add_argument("--confidence", type=float, help="confidence (default montecarlo.confidence)")
+    p.add_argument("--p", type=_probability, help="success probability in (0, 1) (default montecarlo.success_probability)")
+    p.add_argument("--confidence", type=_probability, help="confidence in (0, 1) (default montecarlo.confidence)")
 
 
 @_mc_runcount_args.register
@@ -146,7 +180,7 @@ def _mc_runcount(args, cfg):
 
 @command("rendezvous", "plan", help="four-impulse rendezvous plan; writes DIR/plan.json")
 def _rv_plan_args(p):
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR", type=_out_dir)
     p.add_argument("--navigation", choices=["perfect", "filter"], default="perfect",
                    help="with 'filter', orbit determination from tracking before maneuvers 2-4 and re-planning")
 
@@ -162,13 +196,16 @@ def _rv_plan(args, cfg):
     else:
         plan = run_plan(cfg, Path(args.out))
     dvs = ", ".join(f"{m['dv_mps']:.3f}" for m in plan["maneuvers"])
-    print(f"plan ({plan['strategy']}): dv = [{dvs}] m/s, total {plan['total_dv_mps']:.3f} m/s, "
-          f"converged={plan['converged']} in {plan['iterations']} iterations -> {args.out}/plan.json")
+    w = plan["windows"]
+    windows = ("tracking windows respected" if w["ok"] else "tracking windows VIOLATED") if w["enabled"] \
+        else "tracking windows not checked (rendezvous.windows.enabled: false)"
+    print(f"plan {plan['status']} ({plan['strategy']}): dv = [{dvs}] m/s, total {plan['total_dv_mps']:.3f} m/s, "
+          f"converged={plan['converged']} in {plan['iterations']} iterations, {windows} -> {args.out}/plan.json")
 
 
 @command("rendezvous", "map", help="total delta-v over (u1, u3, u4) with windows ignored; writes DIR/dv_map.parquet")
 def _rv_map_args(p):
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR", type=_out_dir)
 
 
 @_rv_map_args.register
@@ -182,7 +219,7 @@ def _rv_map(args, cfg):
 @command("rank", help="rank the error sources from the Monte Carlo tables; writes DIR/ranking.{parquet,csv}")
 def _rank_args(p):
     p.add_argument("--mc-dir", metavar="DIR", help="folder holding <mission>/<scenario>/runs.parquet (default results/<study>/mc)")
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR", type=_out_dir)
 
 
 @_rank_args.register
@@ -198,7 +235,7 @@ def _rank(args, cfg):
 
 @command("descent", "nominal", help="nominal six-phase descent; writes summary.json, trajectory.parquet, hazard maps")
 def _descent_nominal_args(p):
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR", type=_out_dir)
     p.add_argument("--navigation", choices=["perfect", "filter"], default="perfect",
                    help="with 'filter', guidance flies on the onboard filter's estimate (writes navigation.parquet)")
 
@@ -220,7 +257,7 @@ def _record_args(p):
     p.add_argument("--run", type=int, help="Monte Carlo run id (re-simulated from its seed); default: the nominal")
     p.add_argument("--scenario", help="Monte Carlo scenario of --run (default: the first of the mission)")
     p.add_argument("--nominal-dir", metavar="DIR", help="reuse a 'descent nominal' output folder instead of re-flying")
-    p.add_argument("--out", metavar="FILE.rrd", help="recording file to write")
+    p.add_argument("--out", metavar="FILE.rrd", type=_out_file, help="recording file to write")
     p.add_argument("--connect", nargs="?", const=True, default=None, metavar="URL",
                    help="stream live to a running viewer (default rerun+http://127.0.0.1:9876/proxy)")
     p.add_argument("--pace", type=float, default=0.0, metavar="X",
@@ -245,7 +282,7 @@ def _record(args, cfg):
 
 @command("terrain", help="write the study's two DEMs (2.4 km and 100 m views), hazard maps and sites")
 def _terrain_args(p):
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR", type=_out_dir)
 
 
 @_terrain_args.register
@@ -262,7 +299,7 @@ def _record_study_args(p):
     p.add_argument("--scenario", required=True)
     p.add_argument("--mc-dir", required=True, metavar="DIR", help="results/<study>/mc")
     p.add_argument("--terrain-dir", metavar="DIR", help="results/<study>/terrain (DEM and hazard map)")
-    p.add_argument("--out", required=True, metavar="FILE.rrd")
+    p.add_argument("--out", required=True, metavar="FILE.rrd", type=_out_file)
 
 
 @_record_study_args.register
@@ -277,7 +314,7 @@ def _record_study(args, cfg):
 @command("report", help="Markdown report of a study (report.md, figures/, tables/) from its results folder")
 def _report_args(p):
     p.add_argument("--results", metavar="DIR", help="results/<study> (default from the config)")
-    p.add_argument("--out", metavar="DIR", help="output folder (default: the results folder)")
+    p.add_argument("--out", metavar="DIR", type=_out_dir, help="output folder (default: the results folder)")
 
 
 @_report_args.register

@@ -14,7 +14,6 @@ local DEMs of :mod:`lunarmc.terrain.dem`; raster row 0 is the north edge and
 from __future__ import annotations
 
 import math
-import os
 import re
 from pathlib import Path
 from typing import Mapping
@@ -49,15 +48,10 @@ def _save(fig, path: Path, dpi: int = 120) -> Path:
     """Write atomically; SVG text stays text (searchable, small), not glyph paths."""
     import matplotlib
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
-    try:
-        with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "lunarmc"}):
-            fig.savefig(tmp, dpi=dpi, metadata={"Date": None} if path.suffix.lower() == ".svg" else None)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    from lunarmc.io import atomic_path
+
+    with atomic_path(path) as tmp, matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "lunarmc"}):
+        fig.savefig(tmp, dpi=dpi, metadata={"Date": None} if path.suffix.lower() == ".svg" else None)
     return path
 
 

@@ -59,6 +59,8 @@ from urllib.parse import quote, unquote
 import numpy as np
 import pandas as pd
 
+from lunarmc.io import write_csv, write_text
+
 __all__ = ["SECTIONS", "FIGURE_KINDS", "build_report", "run_report", "check_report", "nees_consistency",
            "failure_counts", "reason_category"]
 
@@ -215,9 +217,8 @@ class _Doc:
         if csv_name is None:
             return None
         path = self.table_dir / csv_name
-        path.parent.mkdir(parents=True, exist_ok=True)
-        pd.DataFrame([[c.replace("`", "") if isinstance(c, str) else c for c in r] for r in rows],
-                     columns=[h.replace("`", "") for h in header]).to_csv(path, index=False)
+        write_csv(pd.DataFrame([[c.replace("`", "") if isinstance(c, str) else c for c in r] for r in rows],
+                               columns=[h.replace("`", "") for h in header]), path)
         self.link_table(path, caption or csv_name, note="as CSV")
         return path
 
@@ -1443,9 +1444,7 @@ def build_report(cfg: dict, results_dir: Path, out_md: Path, fig_dir: Path) -> d
         doc.lines += ["", "---", "", f"{len(doc.missing)} part(s) of this report are not available; see the "
                       "**Not available** notes in each section.", ""]
     text = "\n".join(doc.lines).rstrip() + "\n"
-    tmp = out_md.with_name(f".{out_md.name}.{os.getpid()}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, out_md)
+    write_text(out_md, text)
     return {"report": str(out_md), "study": name, "config_hash": cfg_hash, "figures": doc.figures,
             "linked_figures": doc.linked_figures, "tables": doc.tables, "sections": doc.sections,
             "missing": doc.missing}
@@ -1463,12 +1462,13 @@ def run_report(cfg: dict, results_dir: Path, out_dir: Path) -> dict:
     dict
         The manifest (see :func:`build_report`).
     """
-    out_dir = Path(out_dir)
+    from lunarmc.io import begin_outputs, write_json
+
+    # report.md is written after its figures and tables: it marks a complete report
+    out_dir = begin_outputs(out_dir, [], marker="report.md", optional=["report_manifest.json"])
     manifest = build_report(cfg, Path(results_dir), out_dir / "report.md", out_dir / "figures")
     check_report(out_dir / "report.md")
-    tmp = out_dir / f".report_manifest.json.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(manifest, indent=2, default=str), encoding="utf-8")
-    os.replace(tmp, out_dir / "report_manifest.json")
+    write_json(out_dir / "report_manifest.json", manifest)
     return manifest
 
 

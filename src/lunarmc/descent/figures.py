@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from lunarmc.io import save_figure
+
 
 def _plt():
     import matplotlib
@@ -43,7 +45,7 @@ def plot_trajectory(cols: dict, setup, path) -> None:
     for a in ax.ravel():
         a.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -85,5 +87,5 @@ def plot_sites(setup, result, cols, path) -> None:
     ax[1].set_title(f"100 m view of coarse site {k}: fine site and touchdown" if k > 0
                     else "100 m view: fine site and touchdown")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)

@@ -304,6 +304,23 @@ def _latlon_exact(site: SiteFrame, t, r_mci):
     return float(lat), float(lon)
 
 
+def _braking_infeasible(site: SiteFrame, gp: np.ndarray, mass_kg: float, braking_thrust_n: float,
+                        periapsis_height_m: float) -> str:
+    """What is infeasible when no braking trajectory reaches the braking end conditions: the
+    design thrust and its thrust-to-weight at ignition (``g = GM / r_site^2``), the end
+    conditions and the config fields that set them."""
+    g = float(gp[kd.G_GM]) / site.r_site_m ** 2
+    tw = braking_thrust_n / (mass_kg * g) if g > 0 else float("nan")
+    v1 = float(gp[kd.G_V1])
+    vz1 = float(gp[kd.G_VZ1])
+    fpa = math.degrees(math.asin(min(max(-vz1 / v1, -1.0), 1.0))) if v1 > 0 else float("nan")
+    return (f"main braking at the design thrust {braking_thrust_n:.0f} N (descent.guidance.braking_throttle x "
+            f"descent.vehicle.thrust_max_n; thrust-to-weight {tw:.3f} at ignition, {mass_kg:g} kg) cannot reach its "
+            f"end conditions ({float(gp[kd.G_H1]):g} m above the site at {v1:g} m/s, {fpa:.0f} deg below the "
+            f"horizontal: descent.phases) from the {periapsis_height_m:g} m periapsis (descent.orbit); a larger "
+            "thrust_max_n or braking_throttle, or less demanding end conditions, are needed")
+
+
 def solve_start_geometry(site: SiteFrame, gp: np.ndarray, t0_tdb_s: float, mass_kg: float,
                          periapsis_height_m: float, apoapsis_height_m: float,
                          approach_azimuth_rad: float, braking_thrust_n: float,
@@ -392,8 +409,8 @@ def solve_start_geometry(site: SiteFrame, gp: np.ndarray, t0_tdb_s: float, mass_
             gp[kd.G_VZ1] = vz_target
         rn, tg, nit, mode = kd.npc_solve(t0_tdb_s, x0, p, 1, 60, 1e-7, gp, gs, scratch)
         if not (np.isfinite(rn) and tg > 0):
-            raise InputError("start geometry: the braking predictor failed (no height/speed "
-                             "crossing); check descent.orbit, descent.vehicle and descent.phases")
+            raise InputError(f"start geometry: {_braking_infeasible(site, gp, mass_kg, braking_thrust_n, periapsis_height_m)}"
+                             " (the braking predictor finds no crossing of the braking end height and speed)")
         gs[kd.GS_TGO] = tg
         tg = kd.npc_predict(t0_tdb_s, x0, p, max(min(tg / 25.0, 25.0), 0.1), gp, gs, res, buf)
         along = 10.0 * res[2]      # along-track miss of the end point beyond the aim, m
@@ -406,8 +423,9 @@ def solve_start_geometry(site: SiteFrame, gp: np.ndarray, t0_tdb_s: float, mass_
         if converged:
             break
     else:
-        raise InputError(f"start geometry did not converge in {max_iter} iterations "
-                         f"(along-track miss {along:.3g} m); check descent.orbit / descent.vehicle")
+        raise InputError(f"start geometry: {_braking_infeasible(site, gp, mass_kg, braking_thrust_n, periapsis_height_m)}"
+                         f" (no braking trajectory found in {max_iter} iterations: end-condition residual "
+                         f"{rn:.3g}, along-track miss {along:.3g} m)")
     lat_p, lon_p = _latlon_exact(site, t0_tdb_s, x0[:3])
     t_apo = t0_tdb_s - 0.5 * period
     lat_a, lon_a = _latlon_exact(site, t_apo, -ra * rhat)

@@ -743,7 +743,10 @@ def write_trajectory_parquet(path, cols: dict, metadata: dict | None = None) -> 
         arrays.append(arr)
     meta = {k: json.dumps(v, default=str) for k, v in (metadata or {}).items()}
     table = pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=meta))
-    pq.write_table(table, path)
+    from lunarmc.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
 
 
 def phases_summary(setup: DescentSetup, result: DescentResult) -> list[dict]:
@@ -904,11 +907,13 @@ def run_nominal(cfg: dict, out_dir: Path, navigation: str = "perfect", *,
                 terrain: DescentTerrain | None | str = "auto") -> dict:
     """The ``lunarmc descent nominal`` command: nominal closed-loop descent and its outputs.
 
-    Writes into ``out_dir``: ``summary.json`` (fuel, duration, margin, optimum and gap,
-    touchdown, orbit, phases, sites, models), ``trajectory.parquet`` (units in the field
-    metadata), ``hazard_2400m.tif`` and ``hazard_100m.tif`` (hazard maps of the two DEMs),
-    ``dem_2400m.tif`` and ``dem_100m.tif`` (the DEMs),
-    ``trajectory.png`` and ``sites.png``.
+    Writes into ``out_dir``: ``trajectory.parquet`` (units in the field metadata),
+    ``hazard_2400m.tif`` and ``hazard_100m.tif`` (hazard maps of the two DEMs),
+    ``dem_2400m.tif`` and ``dem_100m.tif`` (the DEMs), ``trajectory.png`` and ``sites.png``,
+    and last ``summary.json`` (fuel, duration, margin, optimum and gap, touchdown, orbit,
+    phases, sites, models; standard JSON, non-finite numbers as null). Every file is written
+    atomically and the old summary is removed before the first (:func:`begin_nominal_outputs`):
+    a killed run leaves no summary, never a new trajectory beside an old summary.
 
     Parameters
     ----------
@@ -929,14 +934,14 @@ def run_nominal(cfg: dict, out_dir: Path, navigation: str = "perfect", *,
     dict
         The summary written to ``summary.json``.
     """
+    from lunarmc.io import write_json
+
     if navigation == "filter":
         from lunarmc.navigation.descent import run_nominal_filtered
 
         return run_nominal_filtered(cfg, out_dir, terrain=terrain)
     if navigation not in ("perfect", "noisy"):
         raise InputError(f"navigation must be 'perfect', 'noisy' or 'filter', got {navigation!r}")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     setup = build_setup(cfg, terrain=terrain)
     nav = None
@@ -962,6 +967,7 @@ def run_nominal(cfg: dict, out_dir: Path, navigation: str = "perfect", *,
         summary["optimal_reference_fuel_kg"] = None
     summary["wall_time_s"] = time.perf_counter() - t_start
     cols = trajectory_table(setup, res)
+    out = begin_nominal_outputs(out_dir)
     write_trajectory_parquet(out / "trajectory.parquet", cols,
                              {"lunarmc": {"kind": "descent_nominal", "status": res.status},
                               "units": TRAJECTORY_UNITS})
@@ -980,9 +986,23 @@ def run_nominal(cfg: dict, out_dir: Path, navigation: str = "perfect", *,
         plot_trajectory(cols, setup, out / "trajectory.png")
         if setup.terrain is not None:
             plot_sites(setup, res, cols, out / "sites.png")
-    with open(out / "summary.json", "w", encoding="utf-8") as fh:
-        json.dump(summary, fh, indent=2, default=_json_default)
+    write_json(out / "summary.json", summary)  # last: the marker of a complete output
     return summary
+
+
+#: Files ``descent nominal`` may write besides ``summary.json`` (which it writes last).
+NOMINAL_OUTPUTS = ("trajectory.parquet", "hazard_2400m.tif", "hazard_100m.tif", "dem_2400m.tif", "dem_100m.tif",
+                   "trajectory.png", "sites.png", "navigation.parquet", "navigation_errors.png",
+                   "navigation_consistency.png")
+
+
+def begin_nominal_outputs(out_dir) -> Path:
+    """Start the outputs of ``descent nominal`` in ``out_dir`` (:func:`lunarmc.io.begin_outputs`):
+    the previous ``summary.json``, the files a run may not rewrite and orphan temporaries go,
+    so the folder never shows new files beside an old summary."""
+    from lunarmc.io import begin_outputs
+
+    return begin_outputs(out_dir, ["trajectory.parquet"], marker="summary.json", optional=NOMINAL_OUTPUTS[1:])
 
 
 def _json_default(o):

@@ -90,6 +90,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from lunarmc.core import descent as kd
 from lunarmc.core import navigation as kn
 from lunarmc.errors import ConfigError, InputError
+from lunarmc.io import atomic_path, save_figure, write_json
 from lunarmc.navigation.sensors import (SPEC_SIGMAS, OnboardTerrain, SensorConfig, SensorErrors,
                                         accelerometer_increments, altimeter_measure,
                                         pack_terrain, position_fix_measure, velocimeter_measure,
@@ -956,7 +957,7 @@ def plot_consistency(nav: pd.DataFrame, out_dir, prefix: str = "navigation", n_b
     fig.suptitle("Descent navigation error (site ENU) against the filter's 3-sigma bound")
     fig.tight_layout()
     p1 = out / f"{prefix}_errors.png"
-    fig.savefig(p1, dpi=110)
+    save_figure(fig, p1, dpi=110)
     plt.close(fig)
     files.append(p1)
     fig, axs = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
@@ -976,7 +977,7 @@ def plot_consistency(nav: pd.DataFrame, out_dir, prefix: str = "navigation", n_b
     fig.suptitle("Filter consistency of the run")
     fig.tight_layout()
     p2 = out / f"{prefix}_consistency.png"
-    fig.savefig(p2, dpi=110)
+    save_figure(fig, p2, dpi=110)
     plt.close(fig)
     files.append(p2)
     return files
@@ -994,7 +995,8 @@ def write_navigation_parquet(path, nav: pd.DataFrame, metadata: dict | None = No
         fields_.append(pa.field(c, arr.type, metadata={"unit": units.get(c, "")}))
         arrays.append(arr)
     meta = {k: json.dumps(v, default=str) for k, v in (metadata or {}).items()}
-    pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields_, metadata=meta)), path)
+    with atomic_path(path) as tmp:
+        pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields_, metadata=meta)), tmp)
 
 
 # ==================================================================== nominal command
@@ -1017,8 +1019,6 @@ def run_nominal_filtered(cfg: dict, out_dir, *, terrain="auto") -> dict:
     """
     from lunarmc.descent import simulate as sim
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     setup = sim.build_setup(cfg, terrain=terrain)
     fc = filter_config(cfg)
@@ -1036,6 +1036,7 @@ def run_nominal_filtered(cfg: dict, out_dir, *, terrain="auto") -> dict:
     summary["navigation"] = navigation_summary(nav, res, fc)
     summary["wall_time_s"] = time.perf_counter() - t_start
     cols = sim.trajectory_table(setup, res)
+    out = sim.begin_nominal_outputs(out_dir)
     sim.write_trajectory_parquet(out / "trajectory.parquet", cols,
                                  {"lunarmc": {"kind": "descent_nominal", "status": res.status,
                                               "navigation": "filter"},
@@ -1055,8 +1056,7 @@ def run_nominal_filtered(cfg: dict, out_dir, *, terrain="auto") -> dict:
         if setup.terrain is not None:
             plot_sites(setup, res, cols, out / "sites.png")
         plot_consistency(nav, out, n_beams=fc.sensors.vel_n_beams)
-    with open(out / "summary.json", "w", encoding="utf-8") as fh:
-        json.dump(summary, fh, indent=2, default=sim._json_default)
+    write_json(out / "summary.json", summary)  # last: the marker of a complete output
     return summary
 
 

@@ -23,7 +23,6 @@ Outputs in ``out_dir``:
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -91,7 +90,9 @@ def consistency_figure(nav: pd.DataFrame, path, events=None, n_sigma: float = 3.
             for a in axs + [ax]:
                 a.axvline(float(ev["t_s"]) / 3600.0, color="tab:green", lw=0.6, alpha=0.6)
     fig.suptitle("Ground orbit determination: error against the filter's 3-sigma envelope")
-    fig.savefig(path, dpi=110)
+    from lunarmc.io import save_figure
+
+    save_figure(fig, path, dpi=110)
     return Path(path)
 
 
@@ -121,10 +122,10 @@ def run_plan_navigated(cfg: dict, out_dir) -> dict:
     from lunarmc import tables
     from lunarmc.mc.seeding import run_seed_int, seed_sequence_from_seed
     from lunarmc.rendezvous import montecarlo as M
-    from lunarmc.rendezvous.simulate import _jsonable, run_plan
+    from lunarmc.io import begin_outputs, write_json
+    from lunarmc.rendezvous.simulate import _jsonable, solve_plan
 
-    out = Path(out_dir)
-    plan = run_plan(cfg, out)
+    plan = solve_plan(cfg)
     u_deg = [float(m["u_deg"]) for m in plan["maneuvers"]]
     srcs = M.sources(cfg)
     ctx = M.prepare_context(cfg, "filter", srcs, u_deg=u_deg)
@@ -143,6 +144,7 @@ def run_plan_navigated(cfg: dict, out_dir) -> dict:
             units[c] = "m"
         elif c.endswith("_mps"):
             units[c] = "m/s"
+    out = begin_outputs(out_dir, ["navigation.parquet", "navigation_consistency.png"], marker="plan.json")
     tables.write_table(nav, out / "navigation.parquet", units=units,
                        metadata=tables.provenance(cfg, mission="rendezvous", scenario="plan_navigated", seed=seed,
                                                   frame="RTN of the true vehicle state; error = estimate - truth",
@@ -183,6 +185,5 @@ def run_plan_navigated(cfg: dict, out_dir) -> dict:
         "files": ["navigation.parquet", fig.name],
     }
     plan["navigation"] = _jsonable(block)
-    with open(out / "plan.json", "w", encoding="utf-8") as fh:
-        json.dump(plan, fh, indent=2, default=str)
+    write_json(out / "plan.json", plan)  # last: the marker of a complete output
     return plan

@@ -49,9 +49,15 @@ __all__ = [
 def _write(app: str, fn, path, recording_name: str, run_id, connect_url, args, kwargs) -> dict:
     s = open_stream(app, recording_name, run_id, path=path, connect_url=connect_url)
     try:
-        return fn(s, *args, **kwargs)
-    finally:
-        close(s)
+        out = fn(s, *args, **kwargs)
+    except BaseException:
+        try:
+            close(s, ok=False)  # no half-written recording is left at path
+        except Exception:  # noqa: BLE001 - report the recording's error, not the stream's
+            pass
+        raise
+    close(s)
+    return out
 
 
 def write_descent(path, traj_df, events=None, terrain=None, nav_df=None, *, recording_name: str = "descent",

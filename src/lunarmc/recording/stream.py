@@ -97,9 +97,14 @@ def open_stream(application_id: str, recording_name: str, run_id=0, *, path=None
     rec.set_log_tick_enabled(False)
     sinks = []
     if path is not None:
-        p = Path(os.fspath(path))
-        p.parent.mkdir(parents=True, exist_ok=True)
-        sinks.append(rr.FileSink(str(p)))
+        from lunarmc.io import output_file, temp_name
+
+        # the file is written under a temporary name and renamed into place by close(): a
+        # killed recording never leaves a truncated .rrd that looks complete
+        p = output_file(os.fspath(path))
+        tmp = temp_name(p)
+        sinks.append(rr.FileSink(str(tmp)))
+        _PENDING[id(rec)] = (tmp, p)
     if connect_url:
         sinks.append(rr.GrpcSink(DEFAULT_URL if connect_url is True else str(connect_url)))
     if sinks:
@@ -133,22 +138,40 @@ def flush(stream: rr.RecordingStream, timeout_s: float = 60.0) -> None:
     stream.flush(timeout_sec=timeout_s)
 
 
-def close(stream: rr.RecordingStream, timeout_s: float = 60.0) -> None:
-    """Flush and close the sinks (a file gets its footer).
+#: File sinks being written: ``id(stream) -> (temporary path, final path)`` (see :func:`close`).
+_PENDING: dict = {}
+
+
+def _finish_file(stream: rr.RecordingStream, ok: bool) -> None:
+    tmp, final = _PENDING.pop(id(stream), (None, None))
+    if tmp is None:
+        return
+    if ok and tmp.exists():
+        os.replace(tmp, final)
+    elif tmp.exists():
+        tmp.unlink()
+
+
+def close(stream: rr.RecordingStream, timeout_s: float = 60.0, ok: bool = True) -> None:
+    """Flush and close the sinks (a file gets its footer and is renamed into place).
+
+    ``ok=False`` (the recording failed part-way) discards the file instead.
 
     Raises
     ------
     ConnectionError
         If a live sink could not deliver (no viewer at the URL); the file sink is closed
-        first.
+        (and kept) first.
     """
     try:
         stream.flush(timeout_sec=timeout_s)
     except RuntimeError as exc:
         stream.disconnect()
+        _finish_file(stream, ok)
         raise ConnectionError(f"recording: could not stream to the viewer ({exc}); start one with "
                               "`rerun` (default address " + DEFAULT_URL + ") or drop --connect") from exc
     stream.disconnect()
+    _finish_file(stream, ok)
 
 
 # ------------------------------------------------------------------ strict log helpers

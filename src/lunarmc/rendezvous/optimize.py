@@ -575,6 +575,8 @@ def map_figures(result: MapResult, out_dir, u1_slice_deg: float | None = None, w
     """
     from pathlib import Path
 
+    from lunarmc.io import save_figure
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -598,7 +600,7 @@ def map_figures(result: MapResult, out_dir, u1_slice_deg: float | None = None, w
     ax.legend(fontsize=8)
     fig.tight_layout()
     p1 = out / "dv_map_J_vs_u1.png"
-    fig.savefig(p1, dpi=120)
+    save_figure(fig, p1, dpi=120)
     plt.close(fig)
 
     u1s = np.unique(df.u1_deg.values)
@@ -619,6 +621,6 @@ def map_figures(result: MapResult, out_dir, u1_slice_deg: float | None = None, w
     ax.set_title(f"J over (u3, u4) at u1 = {u1:g} deg")
     fig.tight_layout()
     p2 = out / "dv_map_J_u3_u4.png"
-    fig.savefig(p2, dpi=120)
+    save_figure(fig, p2, dpi=120)
     plt.close(fig)
     return [p1, p2]

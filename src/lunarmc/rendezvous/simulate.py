@@ -32,18 +32,16 @@ Scenario choices (rendezvous.md, *assumptions*, all configurable under ``rendezv
 from __future__ import annotations
 
 import copy
-import json
 import logging
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from lunarmc.errors import ConfigError
 from lunarmc.rendezvous import windows as win
-from lunarmc.rendezvous.checks import DEFAULTS, _merge, _num, check_config, section  # noqa: F401 (re-exported)
+from lunarmc.rendezvous.checks import DEFAULTS, check_config, section  # noqa: F401 (re-exported)
 from lunarmc.rendezvous.correct import Problem, Solution, aim_residual, correct, guess
 from lunarmc.rendezvous.elements import TWO_PI, elements_to_state, wrap_2pi, wrap_pi
 from lunarmc.rendezvous.finite import FiniteBurnModel, reconverge_finite
@@ -52,7 +50,7 @@ from lunarmc.rendezvous.trajectory import ProjectBackend, elements_mce, rtn_rows
 log = logging.getLogger(__name__)
 
 __all__ = ["DEFAULTS", "section", "check_config", "Scenario", "build_scenario", "plan_from_scenario",
-           "run_plan", "run_map"]
+           "solve_plan", "run_plan", "run_map"]
 
 #: Pad (min) added to the AOS/LOS margins when deriving the optimiser bounds.
 BOUND_PAD_MIN = 0.1
@@ -457,8 +455,39 @@ def _jsonable(x):
     return x
 
 
+def _window_violations(plan: dict) -> None:
+    """A plan whose burns violate enabled tracking windows is an error naming the maneuver."""
+    w = plan["windows"]
+    if not w["enabled"] or not w["violations"]:
+        return
+    first = w["violations"][0]
+    k = int(first.split(":")[0].split()[-1]) if first.startswith("maneuver ") else 1
+    raise ConfigError(f"rendezvous.maneuvers.{k - 1}.u_deg",
+                      f"the plan violates the tracking windows (rendezvous.windows, source {w['source']}): "
+                      + "; ".join(w["violations"])
+                      + "; move the maneuvers into their windows (rendezvous.maneuvers, or optimize: true), widen "
+                        "the windows, or set rendezvous.windows.enabled: false")
+
+
+def solve_plan(cfg: dict) -> dict:
+    """The rendezvous plan of a validated config (JSON types), without writing it.
+
+    ``status`` is ``"ok"``; a plan that does not converge raises RuntimeError, and with
+    ``rendezvous.windows.enabled`` a plan whose burn timelines violate the tracking windows
+    raises :class:`ConfigError` naming the first violating maneuver and every violation.
+    """
+    t = time.perf_counter()
+    sc = build_scenario(cfg)
+    plan = plan_from_scenario(sc)
+    plan["timings_s"]["total_s"] = time.perf_counter() - t
+    _window_violations(plan)
+    plan = {"status": "ok", "reason": "", **plan}
+    return _jsonable(plan)
+
+
 def run_plan(cfg: dict, out_dir) -> dict:
-    """Solve the rendezvous plan of a validated config and write ``out_dir/plan.json``.
+    """Solve the rendezvous plan of a validated config (:func:`solve_plan`) and write
+    ``out_dir/plan.json`` (standard JSON).
 
     Parameters
     ----------
@@ -477,18 +506,17 @@ def run_plan(cfg: dict, out_dir) -> dict:
     ------
     ConfigError
         For an invalid ``rendezvous`` section (dotted path in the message).
+    ConfigError
+        A plan violating the enabled tracking windows (nothing is written).
     RuntimeError
         When the differential correction does not converge.
     """
-    t = time.perf_counter()
-    sc = build_scenario(cfg)
-    plan = plan_from_scenario(sc)
-    plan["timings_s"]["total_s"] = time.perf_counter() - t
-    plan = _jsonable(plan)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "plan.json", "w", encoding="utf-8") as fh:
-        json.dump(plan, fh, indent=2)
+    from lunarmc.io import begin_outputs, write_json
+
+    plan = solve_plan(cfg)
+    out = begin_outputs(out_dir, [], marker="plan.json",
+                        optional=["navigation.parquet", "navigation_consistency.png"])
+    write_json(out / "plan.json", plan)
     return plan
 
 
@@ -511,6 +539,7 @@ def run_map(cfg: dict, out_dir) -> dict:
         optimum, the near-optimal set and the local minima, timings.
     """
     from lunarmc import tables
+    from lunarmc.io import begin_outputs, write_json
     from lunarmc.rendezvous.optimize import dv_map, make_surrogate, map_figures
 
     t = time.perf_counter()
@@ -553,8 +582,8 @@ def run_map(cfg: dict, out_dir) -> dict:
     model_opt = min(good, key=lambda c: c["J_model_mps"]) if good else {"converged": False}
     refine_s = time.perf_counter() - t_ref
     opt = res.optimum
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = begin_outputs(out_dir, ["dv_map.parquet", "dv_map_J_vs_u1.png", "dv_map_J_u3_u4.png"],
+                        marker="dv_map_summary.json")
     units = {"u1_deg": "deg", "u3_deg": "deg", "u4_deg": "deg", "J_mps": "m/s", "dv1T_mps": "m/s", "dv2N_mps": "m/s",
              "u2_deg": "deg", "dv3T_mps": "m/s", "dv4R_mps": "m/s", "dv4T_mps": "m/s", "converged": "1", "miss_m": "m"}
     tables.write_table(res.table, out / "dv_map.parquet", units=units,
@@ -573,6 +602,5 @@ def run_map(cfg: dict, out_dir) -> dict:
         "surrogate_bias": sur.bias.tolist(), "models": {"planning": sc.models},
         "figures": [p.name for p in figs], "runtime_s": time.perf_counter() - t, "map_runtime_s": res.runtime_s,
     })
-    with open(out / "dv_map_summary.json", "w", encoding="utf-8") as fh:
-        json.dump(summary, fh, indent=2)
+    write_json(out / "dv_map_summary.json", summary)  # last: the marker of a complete output
     return summary

@@ -174,6 +174,20 @@ class Dem:
             return r_m * math.radians(abs(self.transform.e))
         return abs(self.transform.a)
 
+    def require_resolution(self, footprint_diameter_m: float, what: str = "the lander footprint") -> None:
+        """Raise :class:`DemError` unless the pixels resolve a footprint of that diameter (m).
+
+        The footprint plane (slope) and the deviations from it (roughness) are evaluated over
+        the pixel centres within the footprint disk; with pixels larger than half the
+        diameter the disk holds only its centre pixel, no plane can be fitted and every pixel
+        would pass as flat and smooth. So the pixel size must be at most ``D / 2``.
+        """
+        d = float(footprint_diameter_m)
+        p = self.pixel_m
+        if not (math.isfinite(p) and p <= 0.5 * d):
+            raise DemError(f"{self.name}: pixels of {p:.4g} m cannot resolve {what} ({d:g} m across: its slope "
+                           f"and roughness need pixels of at most {0.5 * d:g} m)")
+
     @property
     def bounds(self) -> tuple[float, float, float, float]:
         """``(left, bottom, right, top)`` in CRS units."""
@@ -396,7 +410,9 @@ def write_dem_geotiff(path, dem: Dem, nodata: float = NODATA_DEFAULT,
                    crs=dem.crs, transform=dem.transform, nodata=nodata, compress=compress)
     if rows >= 256 and cols >= 256:
         profile.update(tiled=True, blockxsize=256, blockysize=256)
-    with rasterio.open(path, "w", **profile) as dst:
+    from lunarmc.io import atomic_path
+
+    with atomic_path(path) as tmp, rasterio.open(tmp, "w", **profile) as dst:
         dst.write(data, 1)
         dst.update_tags(**all_tags)
         dst.set_band_description(1, "height_m")

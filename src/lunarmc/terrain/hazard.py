@@ -277,6 +277,7 @@ def footprint_slope_roughness(dem: Dem, footprint_diameter_m: float = FOOTPRINT_
     _metric_dem(dem, "footprint_slope_roughness")
     if not footprint_diameter_m > 0:
         raise InputError(f"footprint_diameter_m: expected > 0, got {footprint_diameter_m}")
+    dem.require_resolution(footprint_diameter_m)
     x0, y0, dx, dy = dem.grid_args()
     p = abs(dx)
     kern, span_di, span_half = footprint_kernel(0.5 * footprint_diameter_m / p)
@@ -295,12 +296,8 @@ def footprint_slope_roughness(dem: Dem, footprint_diameter_m: float = FOOTPRINT_
     cnt = _correlate(valid.astype(np.float64), kf)
     evaluable = cnt > n - 0.5
     s0 = _correlate(zz, kf)
-    if suu > 0:
-        p_col = _correlate(zz, dj * kf) / suu
-        p_row = _correlate(zz, di * kf) / svv
-    else:  # one-pixel footprint: no plane can be fitted
-        p_col = np.zeros_like(zz)
-        p_row = np.zeros_like(zz)
+    p_col = _correlate(zz, dj * kf) / suu  # suu, svv > 0: the disk spans >= 1 px each way
+    p_row = _correlate(zz, di * kf) / svv
     a = s0 / n + zref
     gx = p_col / dx
     gy = p_row / dy
@@ -488,6 +485,7 @@ def evaluate_points(dem: Dem, x_m, y_m, footprint_diameter_m: float = FOOTPRINT_
     footprint leaves the grid or touches nodata is not evaluable and not safe.
     """
     _metric_dem(dem, "evaluate_points")
+    dem.require_resolution(footprint_diameter_m)
     xs, ys = np.broadcast_arrays(np.asarray(x_m, float), np.asarray(y_m, float))
     shape = xs.shape
     xs = np.ascontiguousarray(xs.ravel())
@@ -559,7 +557,9 @@ def write_hazard_geotiff(path, dem: Dem, hazard_arrays, nodata: float = NODATA_D
     rows, cols = dem.shape
     profile = dict(driver="GTiff", width=cols, height=rows, count=len(bands), dtype="float32",
                    crs=dem.crs, transform=dem.transform, nodata=nodata, compress="deflate")
-    with rasterio.open(path, "w", **profile) as dst:
+    from lunarmc.io import atomic_path
+
+    with atomic_path(path) as tmp, rasterio.open(tmp, "w", **profile) as dst:
         for i, (k, b) in enumerate(zip(HAZARD_BANDS, bands), start=1):
             dst.write(b, i)
             dst.set_band_description(i, k)

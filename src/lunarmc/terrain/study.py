@@ -7,13 +7,13 @@ recordings, report) read the same DEMs by path (``terrain.coarse_dem`` /
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Mapping
 
 
 def run_terrain(cfg: Mapping, out_dir: Path) -> dict:
-    """Write ``dem_2400m.tif``, ``dem_100m.tif``, ``hazard_2400m.tif``, ``hazard_100m.tif`` and ``sites.json``.
+    """Write ``dem_2400m.tif``, ``dem_100m.tif``, ``hazard_2400m.tif``, ``hazard_100m.tif`` and, last,
+    ``sites.json`` (standard JSON: a clearance with no hazard in sight is ``null``).
 
     ``dem_100m.tif`` / ``hazard_100m.tif`` are the fine DEM of coarse candidate 0. The fine
     DEMs of the other coarse candidates (``terrain.fine_per_coarse_site``) are not written:
@@ -22,6 +22,7 @@ def run_terrain(cfg: Mapping, out_dir: Path) -> dict:
     not built here either.
     """
     from lunarmc.descent.simulate import terrain_for_descent
+    from lunarmc.io import begin_outputs, write_json
     from lunarmc.terrain import write_hazard_geotiff
     from lunarmc.terrain.dem import write_dem_geotiff
 
@@ -33,8 +34,8 @@ def run_terrain(cfg: Mapping, out_dir: Path) -> dict:
         "configured": (cfg.get("terrain") or {}).get("fine_per_coarse_site"),
         "others": "generated in memory from dem_2400m.tif by each job that reads it "
                   "(lunarmc.descent.simulate.fine_dem_for_candidate, seed [terrain seed, k])"}
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    files = ["dem_2400m.tif", "dem_100m.tif", "hazard_2400m.tif", "hazard_100m.tif"]
+    out = begin_outputs(out_dir, files, marker="sites.json")
     write_dem_geotiff(out / "dem_2400m.tif", t.coarse)
     write_dem_geotiff(out / "dem_100m.tif", t.fine)
     write_hazard_geotiff(out / "hazard_2400m.tif", t.coarse, t.coarse_selection)
@@ -51,6 +52,5 @@ def run_terrain(cfg: Mapping, out_dir: Path) -> dict:
 
     doc = {"description": t.description, "coarse_candidates": cands(t.coarse_selection),
            "fine_candidates": cands(t.fine_selection)}
-    with open(out / "sites.json", "w", encoding="utf-8") as fh:
-        json.dump(doc, fh, indent=2, default=str)
+    write_json(out / "sites.json", doc)  # last: the marker of a complete output
     return doc
