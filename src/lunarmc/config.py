@@ -261,8 +261,8 @@ def read_yaml(path: str | os.PathLike) -> dict:
         raise ConfigError("", f"config file {str(p)!r} is empty; a study config is a YAML mapping "
                               "(write {} for all defaults)")
     if not isinstance(data, dict):
-        raise ConfigError("", f"config file {str(p)!r} must hold a mapping at the top level, "
-                              f"got a {type(data).__name__}")
+        raise ConfigError("", f"config file {str(p)!r} must hold a mapping at the top level "
+                              f"(found {type(data).__name__})")
     bad = [k for k in data if not isinstance(k, str)]
     if bad:
         raise ConfigError(str(bad[0]), f"config file {str(p)!r}: top-level keys must be names, got {bad[0]!r}")
