@@ -260,18 +260,25 @@ def test_fuel_exhausted_is_a_status_not_a_crash(ref_setup):
 
 
 def test_impossible_thrust_is_a_clear_error():
-    cfg = load_cfg("reference_problem.yaml", ["descent.vehicle.thrust_max_n=3000.0"])
-    with pytest.raises(ConfigError, match="thrust_max_n.*lunar weight"):
-        sim.build_setup(cfg, terrain=None)
-    cfg = load_cfg("reference_problem.yaml", ["descent.vehicle.thrust_min_n=2500.0"])
-    with pytest.raises(ConfigError, match="thrust_min_n"):
-        sim.build_setup(cfg, terrain=None)
-    cfg = load_cfg("reference_problem.yaml", ["descent.vehicle.propellant_kg=2400.0"])
-    with pytest.raises(ConfigError, match="propellant_kg"):
-        sim.build_setup(cfg, terrain=None)
-    cfg = load_cfg("reference_problem.yaml", ["descent.phases.coarse_hover_height_m=3000.0"])
-    with pytest.raises(ConfigError, match="descent.phases"):
-        sim.build_setup(cfg, terrain=None)
+    """An impossible vehicle, phase table or orbit is rejected at validation
+    (lunarmc.descent.checks, before any job), and again by build_setup for a config changed
+    after it was validated."""
+    import copy
+
+    from lunarmc.config import apply_overrides
+
+    good = load_cfg("reference_problem.yaml")
+    for override, exc, match in (("descent.vehicle.thrust_max_n=3000.0", ConfigError, "thrust_max_n.*lunar weight"),
+                                 ("descent.vehicle.thrust_min_n=2500.0", ConfigError, "thrust_min_n"),
+                                 ("descent.vehicle.propellant_kg=2400.0", ConfigError, "propellant_kg"),
+                                 ("descent.phases.coarse_hover_height_m=3000.0", ConfigError, "descent.phases")):
+        with pytest.raises(exc, match=match):
+            load_cfg("reference_problem.yaml", [override])
+        cfg = apply_overrides(copy.deepcopy(good), [override])
+        with pytest.raises(exc, match=match):
+            sim.build_setup(cfg, terrain=None)
+    # a periapsis 1 km above the sphere (3.6 km above the site) is not impossible on its face:
+    # the braking from it cannot reach its end conditions, found before flying
     cfg = load_cfg("reference_problem.yaml", ["descent.orbit.periapsis_height_m=1000.0"])
     with pytest.raises(InputError, match="descent.orbit"):
         sim.build_setup(cfg, terrain=None)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -287,6 +288,7 @@ def test_sites_figure_shows_the_selected_coarse_sites_fine_dem(setups, tmp_path,
 
     def grab(fig, path, *a, **k):
         seen["extents"] = [ax.images[0].get_extent() for ax in fig.axes if ax.images]
+        Path(path).write_bytes(b"")  # the (atomic) writer renames what savefig wrote
 
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", grab)
     plot_sites(forced, res, sim.trajectory_table(forced, res), tmp_path / "sites.png")
