@@ -30,6 +30,7 @@ __all__ = [
     "pack_force_model",
     "force_model_describe",
     "make_work",
+    "with_anomaly",
     "accel_mci",
     "accel_mci_numpy",
     "needs_ephemeris",
@@ -312,10 +313,81 @@ def pack_force_model(config: ForceModelConfig | None = None, gravity_field=None,
     fl[cf.F_MASCONS] = int(cfg.mascons)
     fl[cf.F_ROTATION] = _ROTATIONS[cfg.rotation]
     fl[cf.F_WORK_SIZE] = int(sh_workspace_size(max(n, 0)))
+    fl[cf.F_ANOM_NMAX] = -1
 
     return ForceArrays(params=p, flags=fl, C=C, S=S,
                        sh_coef=np.ascontiguousarray(sh_prepare(n)), mascons=masc,
-                       eph_coef=eph_coef, eph_meta=eph_meta)
+                       eph_coef=eph_coef, eph_meta=eph_meta, dC=np.zeros((1, 1)), dS=np.zeros((1, 1)))
+
+
+def with_anomaly(force_arrays: ForceArrays, mascons=None, dC=None, dS=None) -> ForceArrays:
+    """A copy of a packed model with a per-run gravity anomaly as its own term.
+
+    The anomaly is what a Monte Carlo run adds to the nominal truth field
+    (:func:`lunarmc.core.forces.anomaly_pa`): point masses (e.g. the dispersed minus the
+    nominal basin mascons, :meth:`lunarmc.gravity.mascons.MasconDispersion.anomaly`) and
+    fully normalised coefficients ``dC, dS`` (e.g. a draw of
+    :class:`lunarmc.gravity.uncertainty.CoefficientUncertainty` plus the mascon
+    dispersion's long-wavelength compensation), evaluated with the model's GM and
+    reference radius by the spherical-harmonic kernel of the field. The nominal
+    coefficients ``C, S`` are not touched. Replaces any anomaly (and explicit mascons)
+    the model had; with neither given the result has no anomaly (``F_MASCONS`` 0,
+    ``F_ANOM_NMAX`` -1).
+
+    Parameters
+    ----------
+    force_arrays : ForceArrays
+    mascons : array_like (K, 4) or None
+        Rows ``[x_pa_m, y_pa_m, z_pa_m, gm_m3ps2]``; None or empty: none.
+    dC, dS : array_like (N+1, N+1) or None
+        Anomaly coefficients (both or neither); entries above the diagonal are ignored.
+
+    Returns
+    -------
+    ForceArrays
+        Shares the nominal arrays; ``sh_coef`` and ``flags[F_WORK_SIZE]`` cover
+        ``max(nominal degree, N)`` (allocate the work buffer with :func:`make_work`).
+
+    Raises
+    ------
+    InputError
+        Malformed arrays.
+    """
+    from lunarmc.core.harmonics import sh_workspace_size
+    from lunarmc.gravity.io import harmonic_table
+
+    fa = force_arrays
+    fl = fa.flags.copy()
+    if mascons is None or len(mascons) == 0:
+        masc = np.zeros((0, 4))
+        fl[cf.F_MASCONS] = 0
+    else:
+        masc = np.ascontiguousarray(np.asarray(mascons, dtype=np.float64))
+        if masc.ndim != 2 or masc.shape[1] != 4 or not np.all(np.isfinite(masc)):
+            raise InputError(f"with_anomaly: mascons must be a finite (K, 4) array, got shape {masc.shape}")
+        fl[cf.F_MASCONS] = 1
+    if (dC is None) != (dS is None):
+        raise InputError("with_anomaly: give both dC and dS, or neither")
+    sh_coef = fa.sh_coef
+    if dC is None:
+        dCa = np.zeros((1, 1))
+        dSa = np.zeros((1, 1))
+        fl[cf.F_ANOM_NMAX] = -1
+    else:
+        dCa = np.ascontiguousarray(np.tril(np.asarray(dC, dtype=np.float64)))
+        dSa = np.ascontiguousarray(np.tril(np.asarray(dS, dtype=np.float64)))
+        if (dCa.ndim != 2 or dCa.shape[0] != dCa.shape[1] or dSa.shape != dCa.shape
+                or not (np.all(np.isfinite(dCa)) and np.all(np.isfinite(dSa)))):
+            raise InputError(f"with_anomaly: dC, dS must be finite square (N+1, N+1) arrays, got "
+                             f"{np.shape(dC)} / {np.shape(dS)}")
+        dSa[:, 0] = 0.0
+        na = dCa.shape[0] - 1
+        fl[cf.F_ANOM_NMAX] = na
+        need = max(int(fl[cf.F_NMAX]), na)
+        if int(sh_coef[0]) < need + 3:
+            sh_coef = harmonic_table(need)
+        fl[cf.F_WORK_SIZE] = max(int(fl[cf.F_WORK_SIZE]), int(sh_workspace_size(need)))
+    return fa._replace(flags=fl, mascons=masc, dC=dCa, dS=dSa, sh_coef=sh_coef)
 
 
 def _field_name(field) -> str:
@@ -378,6 +450,7 @@ def force_model_describe(force_arrays: ForceArrays, gravity_field=None, ephemeri
     out: dict[str, Any] = {
         "gravity": grav,
         "mascons": int(force_arrays.mascons.shape[0]) if f[cf.F_MASCONS] else 0,
+        "anomaly_degree": int(f[cf.F_ANOM_NMAX]) if f[cf.F_ANOM_NMAX] >= 0 else None,
         "rotation": _ROT_NAMES[int(f[cf.F_ROTATION])],
         "third_bodies": bodies,
         "srp": ({"cr": float(p[cf.P_CR]), "area_m2": float(p[cf.P_AREA]),
@@ -490,8 +563,8 @@ def accel_mci_numpy(t_tdb_s: float, r_mci_m, v_mci_mps, force_arrays: ForceArray
 
     Limitation: the lunar field is evaluated in closed form up to degree 2 only
     (central term, degree-1, C20/C21/S21/C22/S22 as a quadratic-form potential); a
-    packed model of higher degree raises ``InputError``. Mascons are point masses
-    with rows ``(x_pa, y_pa, z_pa, gm)``.
+    packed model of higher degree raises ``InputError``; so is the anomaly
+    (``dC, dS``, degree <= 2). Mascons are point masses with rows ``(x_pa, y_pa, z_pa, gm)``.
 
     Parameters and returns as :func:`accel_mci` (m/s^2, MCI).
     """
@@ -524,6 +597,11 @@ def accel_mci_numpy(t_tdb_s: float, r_mci_m, v_mci_mps, force_arrays: ForceArray
                 S[n_, m_] = 0.0
     a_pa = _np_degree2(r_pa, p[cf.P_GM_MOON], p[cf.P_R_REF], C[: nm + 1, : nm + 1],
                        S[: nm + 1, : nm + 1])
+    na = int(f[cf.F_ANOM_NMAX])
+    if na >= 0:
+        if na > 2:
+            raise InputError(f"accel_mci_numpy: anomaly degree {na} > 2 is not supported by the numpy reference")
+        a_pa = a_pa + _np_degree2(r_pa, p[cf.P_GM_MOON], p[cf.P_R_REF], fa.dC, fa.dS)
     if f[cf.F_MASCONS]:
         for row in fa.mascons:
             d = r_pa - row[:3]

@@ -16,6 +16,13 @@ accepts namedtuples of arrays as arguments and caches functions taking them):
 ``eph_coef, eph_meta``
     Chebyshev ephemeris tables (:func:`lunarmc.ephemeris.build_ephemeris_table`);
     dummy one-segment tables when no ephemeris is used.
+``dC, dS`` float64[:, :]
+    the per-run **gravity anomaly** coefficients (fully normalised, PA frame, same GM and
+    reference radius as ``C, S``) to degree ``flags[F_ANOM_NMAX]`` (``-1``: no anomaly;
+    then ``(1, 1)`` zeros): a Monte Carlo run's coefficient perturbation and the
+    long-wavelength compensation of its mascon dispersion
+    (:func:`lunarmc.forces.with_anomaly`). Evaluated by the same spherical-harmonic kernel
+    as the field, as a separate term (:func:`anomaly_pa`), never folded into ``C, S``.
 
 Use :func:`lunarmc.forces.pack_force_model` to build it; kernels here assume
 valid input. The thrust acceleration is *not* part of :func:`accel_mci`; the caller
@@ -48,7 +55,7 @@ from lunarmc.core.perturbations import (drag_accel, relativity_accel, srp_accel,
 
 #: Packed force model; see the module docstring for the fields.
 ForceArrays = collections.namedtuple(
-    "ForceArrays", "params flags C S sh_coef mascons eph_coef eph_meta")
+    "ForceArrays", "params flags C S sh_coef mascons eph_coef eph_meta dC dS")
 
 # --- params indices (float64) ------------------------------------------------
 P_GM_MOON = 0        #: GM of the Moon (of the gravity field), m^3/s^2
@@ -87,7 +94,8 @@ F_DRAG = 9           #: exosphere drag on
 F_MASCONS = 10       #: point mascons on
 F_ROTATION = 11      #: ROT_UNIFORM / ROT_DE421 / ROT_NONE
 F_WORK_SIZE = 12     #: length of the float64 work buffer the kernels need
-N_FLAGS = 13
+F_ANOM_NMAX = 13     #: degree of the anomaly coefficients dC, dS (-1: no anomaly term)
+N_FLAGS = 14
 
 ROT_UNIFORM = 0
 ROT_DE421 = 1
@@ -122,21 +130,48 @@ def rotation_mci_to_pa(t_tdb_s, fa):
 
 
 @njit_nonrt
-def _gravity_pa(xp, yp, zp, fa, work):
-    """Lunar gravity (SH incl. central term, plus mascons) in the PA frame."""
+def field_pa(xp, yp, zp, fa, work):
+    """The nominal lunar field (SH incl. the central term), PA frame, m/s^2 (3-tuple)."""
     p = fa.params
     f = fa.flags
     nmax = f[F_NMAX]
     if nmax >= 1:
-        ax, ay, az = sh_accel(xp, yp, zp, p[P_GM_MOON], p[P_R_REF], fa.C, fa.S,
-                              nmax, f[F_MMAX], fa.sh_coef, work)
-    else:
-        # nmax == 0: the point mass, C00 as given (as sh_accel does)
-        r2 = xp * xp + yp * yp + zp * zp
-        k = -p[P_GM_MOON] * fa.C[0, 0] / (r2 * math.sqrt(r2))
-        ax, ay, az = k * xp, k * yp, k * zp
+        return sh_accel(xp, yp, zp, p[P_GM_MOON], p[P_R_REF], fa.C, fa.S,
+                        nmax, f[F_MMAX], fa.sh_coef, work)
+    # nmax == 0: the point mass, C00 as given (as sh_accel does)
+    r2 = xp * xp + yp * yp + zp * zp
+    k = -p[P_GM_MOON] * fa.C[0, 0] / (r2 * math.sqrt(r2))
+    return k * xp, k * yp, k * zp
+
+
+@njit_nonrt
+def anomaly_pa(xp, yp, zp, fa, work):
+    """The model's explicit point mascons plus its anomaly coefficients (dC, dS), PA, m/s^2.
+
+    Zero (and nothing evaluated) when ``flags[F_MASCONS]`` is 0 and
+    ``flags[F_ANOM_NMAX]`` is -1, the packed nominal models. A Monte Carlo run's truth
+    gravity is :func:`field_pa` + this term; a faster evaluation of the nominal field
+    (e.g. a table) must keep this term exact.
+    """
+    f = fa.flags
+    ax = ay = az = 0.0
     if f[F_MASCONS] != 0 and fa.mascons.shape[0] > 0:
-        ax, ay, az = _add3(ax, ay, az, mascon_accel(xp, yp, zp, fa.mascons))
+        ax, ay, az = mascon_accel(xp, yp, zp, fa.mascons)
+    na = f[F_ANOM_NMAX]
+    if na >= 0:
+        p = fa.params
+        ax, ay, az = _add3(ax, ay, az, sh_accel(xp, yp, zp, p[P_GM_MOON], p[P_R_REF], fa.dC, fa.dS,
+                                                na, na, fa.sh_coef, work))
+    return ax, ay, az
+
+
+@njit_nonrt
+def _gravity_pa(xp, yp, zp, fa, work):
+    """Lunar gravity (SH incl. central term, plus mascons and the anomaly) in the PA frame."""
+    ax, ay, az = field_pa(xp, yp, zp, fa, work)
+    f = fa.flags
+    if (f[F_MASCONS] != 0 and fa.mascons.shape[0] > 0) or f[F_ANOM_NMAX] >= 0:
+        ax, ay, az = _add3(ax, ay, az, anomaly_pa(xp, yp, zp, fa, work))
     return ax, ay, az
 
 
@@ -145,7 +180,7 @@ def _rotation_if_needed(t_tdb_s, fa):
     """MCI -> PA matrix when the model needs the PA frame, else the identity."""
     f = fa.flags
     if f[F_ROTATION] != ROT_NONE and (f[F_NMAX] >= 1 or f[F_MASCONS] != 0
-                                      or f[F_DRAG] != 0):
+                                      or f[F_DRAG] != 0 or f[F_ANOM_NMAX] >= 0):
         return rotation_mci_to_pa(t_tdb_s, fa)
     return (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
@@ -208,7 +243,8 @@ def accel_mci(t_tdb_s, rx, ry, rz, vx, vy, vz, mass_kg, fa, work):
     """Total (non-thrust) acceleration of a spacecraft in MCI.
 
     Sum of every switched-on term: lunar gravity (SH incl. the central term, plus
-    point mascons) evaluated in the PA frame and rotated back, Earth/Sun/Jupiter
+    point mascons and the anomaly coefficients ``dC, dS``) evaluated in the PA frame and
+    rotated back, Earth/Sun/Jupiter
     third-body perturbations (direct minus indirect), cannonball SRP with Moon (and
     Earth) conical shadow, the Schwarzschild term of the Moon, the Earth-raised
     solid tide (k2) and drag in an exosphere co-rotating about the PA z axis at
@@ -252,7 +288,7 @@ def accel_mci_grad(t_tdb_s, rx, ry, rz, vx, vy, vz, mass_kg, fa, work):
     """Acceleration and its position gradient in MCI.
 
     The acceleration is that of :func:`accel_mci` (equal to rounding). The
-    gradient ``G = d a / d r_mci`` contains the lunar gravity (SH + mascons,
+    gradient ``G = d a / d r_mci`` contains the lunar gravity (SH + mascons + anomaly,
     computed in PA and rotated: ``G_mci = R^T G_pa R``), the third bodies and the
     solid tide.
 
@@ -296,6 +332,13 @@ def accel_mci_grad(t_tdb_s, rx, ry, rz, vx, vy, vz, mass_kg, fa, work):
         g22 = k3 * zp * zp - k
     if f[F_MASCONS] != 0 and fa.mascons.shape[0] > 0:
         hx, hy, hz, h00, h01, h02, h11, h12, h22 = mascon_accel_grad(xp, yp, zp, fa.mascons)
+        gx, gy, gz = _add3(gx, gy, gz, (hx, hy, hz))
+        g00, g01, g02, g11, g12, g22 = _add_sym((g00, g01, g02, g11, g12, g22),
+                                                (h00, h01, h02, h11, h12, h22))
+    na = f[F_ANOM_NMAX]
+    if na >= 0:
+        hx, hy, hz, h00, h01, h02, h11, h12, h22 = sh_accel_grad(
+            xp, yp, zp, p[P_GM_MOON], p[P_R_REF], fa.dC, fa.dS, na, na, fa.sh_coef, work)
         gx, gy, gz = _add3(gx, gy, gz, (hx, hy, hz))
         g00, g01, g02, g11, g12, g22 = _add_sym((g00, g01, g02, g11, g12, g22),
                                                 (h00, h01, h02, h11, h12, h22))
