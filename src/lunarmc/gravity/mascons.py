@@ -379,3 +379,549 @@ def fit_mascons(field_truth, field_base, centers_latlon_deg=None, depth_m=100e3,
         points_pa_m=pts,
         residual_mps2=res,
     )
+
+
+# =============================================================================
+# Basin mascons as an uncertainty of a real field
+# =============================================================================
+#
+# What the fitted point masses represent. A basin's mascon is a localised mass excess whose
+# gravity is the bulk of the field's short-wavelength signal over the basin. The
+# long-wavelength part of the field (degrees <= L, the "base degree") is determined by
+# decades of tracking far better than 20 %: LP165P and GRAIL GL0660B agree to < 2 % of the
+# Kaula signal up to degree 8 (gravity.uncertainty). So the basin signal is defined as the
+# field above degree L, sampled on a cap around the basin, and the model of one basin is a
+# point mass *high-passed the same way*: its Newtonian field minus the degree <= L part of
+# its exterior spherical-harmonic expansion. The depth sets the width of the anomaly (a point
+# at depth d gives a bump of half-width ~ d + h at height h) and is chosen by the fit, with
+# the position, per basin; the GMs are the linear part (non-negative least squares) of a
+# variable-projection fit (scipy.optimize.least_squares over depth, latitude, longitude).
+# A Monte Carlo run disperses each point mass (GM x (1 + e), position + d) and adds the
+# dispersed-minus-nominal difference high-passed the same way (the degree <= L part goes into
+# the anomaly coefficients with the opposite sign): the Moon's GM, centre of mass and
+# long-wavelength field stay as the tracking determined them, and what varies from run to run
+# is the basins' short-wavelength signal, by the 20 % / 20 km the spec asks for. The GM of a
+# fitted point mass is therefore that of the point whose above-degree-L field matches the
+# basin's; deep points carry much low-degree signal that the high pass removes, so deep basins
+# (Imbrium) get GMs larger than their mass excess.
+
+#: Version of the basin fit (part of its cache key: bump when the fit changes).
+BASIN_FIT_VERSION = 1
+
+#: Default settings of :func:`fit_basin_mascons` (the ``gravity.mascons`` block of the config).
+BASIN_FIT_DEFAULTS = {
+    "base_degree": 8,
+    "fit_altitude_km": 30.0,
+    "cap_radius_deg": 10.0,
+    "grid_step_deg": 1.0,
+    "depth_km": [10.0, 600.0],
+    "max_offset_deg": 8.0,
+    "check_altitude_km": 60.0,
+}
+
+
+def normalized_legendre(nmax, x):
+    """Fully normalised associated Legendre functions ``Pbar_nm(x)``, ``(nmax+1, nmax+1)``.
+
+    Geodesy normalisation (``int Pbar_nm^2 (cos^2 or sin^2)(m lon) dOmega = 4 pi``, no
+    Condon-Shortley phase), as the coefficients of :class:`lunarmc.gravity.io.GravityField`;
+    standard column recursion in ``n`` at fixed ``m`` (Holmes & Featherstone 2002, eq. 11-12).
+
+    Parameters
+    ----------
+    nmax : int
+        Largest degree (>= 0).
+    x : float
+        ``sin(latitude)``, in [-1, 1].
+    """
+    nmax = int(nmax)
+    x = float(x)
+    c = math.sqrt(max(0.0, 1.0 - x * x))
+    P = np.zeros((nmax + 1, nmax + 1))
+    P[0, 0] = 1.0
+    for m in range(1, nmax + 1):
+        f = math.sqrt(3.0) if m == 1 else math.sqrt((2.0 * m + 1.0) / (2.0 * m))
+        P[m, m] = f * c * P[m - 1, m - 1]
+    for m in range(nmax):
+        P[m + 1, m] = math.sqrt(2.0 * m + 3.0) * x * P[m, m]
+        for n in range(m + 2, nmax + 1):
+            a = math.sqrt((2.0 * n + 1.0) * (2.0 * n - 1.0) / ((n - m) * (n + m)))
+            b = math.sqrt((2.0 * n + 1.0) * (n - m - 1.0) * (n + m - 1.0) / ((2.0 * n - 3.0) * (n + m) * (n - m)))
+            P[n, m] = a * x * P[n - 1, m] - b * P[n - 2, m]
+    return P
+
+
+def point_mass_coefficients(r_pa_m, gm_m3ps2, gm_ref_m3ps2, r_ref_m, nmax):
+    """Exterior spherical-harmonic coefficients of point masses, to degree ``nmax``.
+
+    From the addition theorem, a point mass ``gm`` at ``r_k`` (``|r| > |r_k|``) has
+    ``Cbar_nm + i Sbar_nm = gm / gm_ref (|r_k| / R)^n Pbar_nm(sin lat_k) e^(i m lon_k) / (2n + 1)``
+    for a field of GM ``gm_ref`` and reference radius ``R`` (geodesy normalisation).
+
+    Parameters
+    ----------
+    r_pa_m : array_like (K, 3) or (3,)
+        Positions, PA frame, m.
+    gm_m3ps2 : array_like (K,) or float
+        GMs, m^3/s^2 (signed: a negative GM removes a mass).
+    gm_ref_m3ps2, r_ref_m : float
+        GM (m^3/s^2) and reference radius (m) the coefficients refer to.
+    nmax : int
+
+    Returns
+    -------
+    (C, S) : numpy.ndarray, ``(nmax+1, nmax+1)``
+        Summed over the masses; ``S[:, 0] = 0``, zero above the diagonal.
+    """
+    r = np.atleast_2d(np.asarray(r_pa_m, dtype=np.float64)).reshape(-1, 3)
+    gm = np.broadcast_to(np.asarray(gm_m3ps2, dtype=np.float64), (r.shape[0],))
+    n = np.arange(nmax + 1, dtype=np.float64)[:, None]
+    m = np.arange(nmax + 1, dtype=np.float64)[None, :]
+    C = np.zeros((nmax + 1, nmax + 1))
+    S = np.zeros((nmax + 1, nmax + 1))
+    for k in range(r.shape[0]):
+        rk = float(np.linalg.norm(r[k]))
+        lon = math.atan2(r[k, 1], r[k, 0])
+        P = normalized_legendre(nmax, r[k, 2] / rk)
+        f = gm[k] / float(gm_ref_m3ps2) * (rk / float(r_ref_m)) ** n / (2.0 * n + 1.0) * P
+        C += f * np.cos(m * lon)
+        S += f * np.sin(m * lon)
+    return np.tril(C), np.tril(S)
+
+
+def _sh_accel_points(points, gm, r_ref, C, S, nmax):
+    from lunarmc.core import harmonics as _h
+    from lunarmc.gravity.io import harmonic_table
+
+    out = np.empty_like(points)
+    work = np.empty(_h.sh_workspace_size(nmax))
+    _h.sh_accel_many(points, float(gm), float(r_ref), np.ascontiguousarray(C[: nmax + 1, : nmax + 1]),
+                     np.ascontiguousarray(S[: nmax + 1, : nmax + 1]), int(nmax), int(nmax),
+                     harmonic_table(int(nmax)), work, out)
+    return out
+
+
+def high_pass_unit_matrix(points_pa_m, positions_pa_m, base_degree, r_ref_m):
+    """Design matrix of unit-GM point masses high-passed above ``base_degree``.
+
+    ``out[3 i + c, k]``: component ``c`` (PA) at ``points[i]`` of a unit-GM point mass at
+    ``positions[k]`` minus the degree ``<= base_degree`` part of its exterior expansion
+    (:func:`point_mass_coefficients`): acceleration per unit GM, m^-2 (m/s^2 per m^3/s^2).
+    ``base_degree < 0``: no high pass.
+    """
+    pts = np.ascontiguousarray(np.asarray(points_pa_m, dtype=np.float64).reshape(-1, 3))
+    pos = np.ascontiguousarray(np.asarray(positions_pa_m, dtype=np.float64).reshape(-1, 3))
+    A = np.empty((3 * pts.shape[0], pos.shape[0]))
+    _k.mascon_unit_accel_matrix(pts, pos, A)
+    L = int(base_degree)
+    if L >= 0:
+        for k in range(pos.shape[0]):
+            C, S = point_mass_coefficients(pos[k], 1.0, 1.0, r_ref_m, L)
+            A[:, k] -= _sh_accel_points(pts, 1.0, r_ref_m, C, S, L).reshape(-1)
+    return A
+
+
+def _angular_distance_deg(lat1, lon1, lat2, lon2):
+    la1, lo1, la2, lo2 = (np.radians(np.asarray(v, dtype=float)) for v in (lat1, lon1, lat2, lon2))
+    c = np.sin(la1) * np.sin(la2) + np.cos(la1) * np.cos(la2) * np.cos(lo1 - lo2)
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def basin_cap_points(centres_latlon_deg, altitude_m, cap_radius_deg, grid_step_deg=1.0, offset_deg=0.0,
+                     r_sphere_m=R_MOON_SPHERE_M):
+    """Sample points on caps around basin centres.
+
+    The nearly-equal-area global grid of :func:`sample_grid` (``grid_step_deg``), shifted by
+    ``offset_deg`` in latitude and longitude (a held-out grid), kept where it lies within
+    ``cap_radius_deg`` of a centre.
+
+    Returns
+    -------
+    points : numpy.ndarray (P, 3)
+        PA positions at ``altitude_m`` above ``r_sphere_m``, m.
+    owner : numpy.ndarray (P,)
+        Index of the nearest centre.
+    """
+    centres = np.asarray(centres_latlon_deg, dtype=float).reshape(-1, 2)
+    pts = sample_grid(altitude_m, None, grid_step_deg, r_sphere_m)
+    r = np.linalg.norm(pts, axis=1)
+    lat = np.degrees(np.arcsin(pts[:, 2] / r))
+    lon = np.degrees(np.arctan2(pts[:, 1], pts[:, 0]))
+    if offset_deg:
+        lat = np.clip(lat + offset_deg, -90.0, 90.0)
+        lon = lon + offset_deg
+    d = np.stack([_angular_distance_deg(lat, lon, c[0], c[1]) for c in centres], axis=1)
+    keep = d.min(axis=1) < float(cap_radius_deg)
+    return (np.ascontiguousarray(latlon_to_pa(lat[keep], lon[keep], r[keep])),
+            np.asarray(d[keep].argmin(axis=1), dtype=np.int64))
+
+
+def basin_signal(field, points_pa_m, base_degree):
+    """The field above ``base_degree`` at PA points (m): ``a_field - a_field<=L``, m/s^2 (P, 3)."""
+    pts = np.ascontiguousarray(np.asarray(points_pa_m, dtype=np.float64).reshape(-1, 3))
+    L = int(base_degree)
+    return field.accel(pts) - _sh_accel_points(pts, field.gm_m3ps2, field.r_ref_m, field.C, field.S, L)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class BasinFit:
+    """Result of :func:`fit_basin_mascons`.
+
+    Attributes
+    ----------
+    mascons : MasconSet
+        The fitted point masses (PA), one per basin.
+    base_degree : int
+        Degree ``L`` of the high pass.
+    gm_ref_m3ps2, r_ref_m : float
+        GM and reference radius of the field fitted (the anomaly coefficients refer to them).
+    basins : tuple of dict
+        Per basin: ``name``, ``centre_lat_deg``, ``centre_lon_deg`` (the nominal centre),
+        ``lat_deg``, ``lon_deg``, ``depth_m``, ``gm_m3ps2``, ``mass_kg`` (GM / G),
+        ``points`` (cap points owned), ``rms_signal_mps2``, ``rms_residual_mps2`` (fit
+        altitude) and ``rms_check_signal_mps2``, ``rms_check_residual_mps2`` (held-out grid).
+    summary : dict
+        Overall RMS before/after at the fit and held-out grids, settings, optimiser status.
+    """
+
+    mascons: MasconSet
+    base_degree: int
+    gm_ref_m3ps2: float
+    r_ref_m: float
+    basins: tuple
+    summary: dict
+
+    def describe(self):
+        """JSON-serialisable summary (with the exact PA positions, for a cache)."""
+        return {"base_degree": int(self.base_degree), "gm_ref_m3ps2": float(self.gm_ref_m3ps2),
+                "r_ref_m": float(self.r_ref_m), "basins": [dict(b) for b in self.basins],
+                "r_pa_m": [[float(v) for v in row] for row in self.mascons.r_pa_m],
+                "summary": dict(self.summary), "source": self.mascons.source}
+
+    @classmethod
+    def from_description(cls, d):
+        """Inverse of :meth:`describe` (bit-exact: JSON keeps every float)."""
+        names = tuple(b["name"] for b in d["basins"])
+        ms = MasconSet(names, np.array(d["r_pa_m"], dtype=np.float64),
+                       np.array([b["gm_m3ps2"] for b in d["basins"]], dtype=np.float64), d.get("source", ""))
+        return cls(ms, int(d["base_degree"]), float(d["gm_ref_m3ps2"]), float(d["r_ref_m"]),
+                   tuple(dict(b) for b in d["basins"]), dict(d["summary"]))
+
+
+_G_SI = 6.67430e-11  # CODATA 2018, m^3 kg^-1 s^-2 (masses in the description only)
+
+
+def fit_basin_mascons(field, basins, base_degree=8, fit_altitude_m=30e3, cap_radius_deg=10.0,
+                      grid_step_deg=1.0, depth_bounds_m=(10e3, 600e3), max_offset_deg=8.0,
+                      check_altitude_m=60e3, r_sphere_m=R_MOON_SPHERE_M):
+    """Fit one point mass per basin to the basin signal of a field (see the section comment).
+
+    The data are :func:`basin_signal` (field minus its degree ``<= base_degree`` part) on
+    :func:`basin_cap_points` at ``fit_altitude_m``; the model is one high-passed point mass
+    per basin (:func:`high_pass_unit_matrix`), all basins at once. Depth, latitude and
+    longitude of each point are fitted by :func:`scipy.optimize.least_squares` (bounded:
+    ``depth_bounds_m``, +/- ``max_offset_deg`` about the basin centre), the GMs by
+    non-negative least squares at every step (variable projection). A held-out check
+    evaluates the same mascons against the basin signal on a grid shifted by half a step at
+    ``check_altitude_m``, data the fit did not see.
+
+    Parameters
+    ----------
+    field : GravityField
+        The (truth) field, degree > ``base_degree``.
+    basins : sequence of (name, lat_deg, lon_deg)
+        Basin centres (PA; e.g. :data:`DEFAULT_BASINS`), the starting positions.
+    base_degree : int
+    fit_altitude_m, check_altitude_m : float
+        Heights of the fit and check grids above ``r_sphere_m``, m.
+    cap_radius_deg, grid_step_deg : float
+    depth_bounds_m : (float, float)
+    max_offset_deg : float
+
+    Returns
+    -------
+    BasinFit
+
+    Raises
+    ------
+    InputError
+        Field degree not above ``base_degree``; no basins; bad settings.
+    """
+    from scipy.optimize import least_squares, nnls
+
+    L = int(base_degree)
+    if int(field.nmax) <= L:
+        raise InputError(f"fit_basin_mascons: the field ({getattr(field, 'name', '?')}, degree {field.nmax}) has "
+                         f"no signal above the base degree {L}")
+    basins = [(str(b[0]), float(b[1]), float(b[2])) for b in basins]
+    if not basins:
+        raise InputError("fit_basin_mascons: no basins")
+    d_lo, d_hi = (float(v) for v in depth_bounds_m)
+    if not 0.0 < d_lo < d_hi < r_sphere_m:
+        raise InputError(f"fit_basin_mascons: depth bounds must satisfy 0 < min < max < {r_sphere_m} m, got "
+                         f"{depth_bounds_m}")
+    if not (cap_radius_deg > 0 and grid_step_deg > 0 and max_offset_deg > 0):
+        raise InputError("fit_basin_mascons: cap_radius_deg, grid_step_deg and max_offset_deg must be > 0")
+    names = tuple(b[0] for b in basins)
+    centres = np.array([(b[1], b[2]) for b in basins])
+    K = len(basins)
+    pts, owner = basin_cap_points(centres, fit_altitude_m, cap_radius_deg, grid_step_deg, 0.0, r_sphere_m)
+    if pts.shape[0] < 4 * K:
+        raise InputError(f"fit_basin_mascons: {pts.shape[0]} cap points for {K} basins; refine the grid")
+    b = basin_signal(field, pts, L).reshape(-1)
+    R = float(field.r_ref_m)
+
+    def positions(theta):
+        t = np.asarray(theta).reshape(K, 3)  # depth km, lat deg, lon deg
+        return latlon_to_pa(t[:, 1], t[:, 2], r_sphere_m - t[:, 0] * 1e3)
+
+    def solve(theta):
+        A = high_pass_unit_matrix(pts, positions(theta), L, R)
+        s = np.linalg.norm(A, axis=0)
+        s[s == 0.0] = 1.0
+        g, _ = nnls(A / s, b)
+        return g / s, A
+
+    def residual(theta):
+        g, A = solve(theta)
+        return (b - A @ g) * 1e3  # mm/s^2: O(0.1-1) numbers for the optimiser
+
+    x0 = np.column_stack([np.full(K, np.clip(100.0, d_lo / 1e3, d_hi / 1e3)), centres]).ravel()
+    lb = np.column_stack([np.full(K, d_lo / 1e3), centres - max_offset_deg]).ravel()
+    ub = np.column_stack([np.full(K, d_hi / 1e3), centres + max_offset_deg]).ravel()
+    lb[1::3] = np.maximum(lb[1::3], -89.0)
+    ub[1::3] = np.minimum(ub[1::3], 89.0)
+    sol = least_squares(residual, x0, bounds=(lb, ub), x_scale=np.tile([50.0, 1.0, 1.0], K), diff_step=1e-4)
+    gm, A = solve(sol.x)
+    theta = sol.x.reshape(K, 3)
+    r_pa = positions(sol.x)
+    res = (b - A @ gm).reshape(-1, 3)
+    sig = b.reshape(-1, 3)
+    # held-out check: half-step shifted grid, another altitude
+    pc, oc = basin_cap_points(centres, check_altitude_m, cap_radius_deg, grid_step_deg, 0.5 * grid_step_deg,
+                              r_sphere_m)
+    bc = basin_signal(field, pc, L)
+    rc = bc - (high_pass_unit_matrix(pc, r_pa, L, R) @ gm).reshape(-1, 3)
+
+    def rms(v):
+        return float(np.sqrt(np.mean(np.sum(v * v, axis=1)))) if v.size else math.nan
+
+    rows = []
+    for k in range(K):
+        sk, ck = owner == k, oc == k
+        rows.append({"name": names[k], "centre_lat_deg": float(centres[k, 0]), "centre_lon_deg": float(centres[k, 1]),
+                     "lat_deg": float(theta[k, 1]), "lon_deg": float(theta[k, 2]), "depth_m": float(theta[k, 0] * 1e3),
+                     "gm_m3ps2": float(gm[k]), "mass_kg": float(gm[k] / _G_SI), "points": int(sk.sum()),
+                     "rms_signal_mps2": rms(sig[sk]), "rms_residual_mps2": rms(res[sk]),
+                     "rms_check_signal_mps2": rms(bc[ck]), "rms_check_residual_mps2": rms(rc[ck]),
+                     "at_bound": bool(np.any(np.isclose(sol.x[3 * k:3 * k + 3], lb[3 * k:3 * k + 3]))
+                                      or np.any(np.isclose(sol.x[3 * k:3 * k + 3], ub[3 * k:3 * k + 3])))})
+    summary = {"fit_altitude_m": float(fit_altitude_m), "check_altitude_m": float(check_altitude_m),
+               "cap_radius_deg": float(cap_radius_deg), "grid_step_deg": float(grid_step_deg),
+               "depth_bounds_m": [d_lo, d_hi], "max_offset_deg": float(max_offset_deg),
+               "n_points": int(pts.shape[0]), "n_check_points": int(pc.shape[0]),
+               "rms_signal_mps2": rms(sig), "rms_residual_mps2": rms(res),
+               "reduction": 1.0 - rms(res) / rms(sig),
+               "rms_check_signal_mps2": rms(bc), "rms_check_residual_mps2": rms(rc),
+               "check_reduction": 1.0 - rms(rc) / rms(bc),
+               "optimizer": {"status": int(sol.status), "nfev": int(sol.nfev), "message": str(sol.message)}}
+    src = (f"basin mascons fitted to '{getattr(field, 'name', '?')}' (degree {field.nmax}) above degree {L} at "
+           f"{fit_altitude_m / 1e3:g} km on {cap_radius_deg:g} deg caps")
+    return BasinFit(MasconSet(names, r_pa, gm, src), L, float(field.gm_m3ps2), R, tuple(rows), summary)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MasconDispersion:
+    """The basin mascons of a truth field as a zero-mean per-run anomaly.
+
+    Attributes
+    ----------
+    fit : BasinFit
+        The nominal point masses (one per basin, names as the error-source dims).
+    enu : numpy.ndarray (K, 3, 3)
+        Rows east, north, up (PA) at each nominal point: the axes of the position draws.
+    min_depth_m : float
+        A dispersed point is kept at least this far below the reference sphere.
+    r_sphere_m : float
+    """
+
+    fit: BasinFit
+    enu: np.ndarray
+    min_depth_m: float
+    r_sphere_m: float = R_MOON_SPHERE_M
+
+    @classmethod
+    def from_fit(cls, fit, min_depth_m=None, r_sphere_m=R_MOON_SPHERE_M):
+        r = np.array(fit.mascons.r_pa_m, dtype=np.float64)
+        u = r / np.linalg.norm(r, axis=1, keepdims=True)
+        east = np.cross(np.array([0.0, 0.0, 1.0]), u)
+        east /= np.linalg.norm(east, axis=1, keepdims=True)
+        north = np.cross(u, east)
+        md = float(fit.summary.get("depth_bounds_m", [1e3])[0]) if min_depth_m is None else float(min_depth_m)
+        return cls(fit, np.stack([east, north, u], axis=1), md, float(r_sphere_m))
+
+    @property
+    def names(self):
+        return self.fit.mascons.names
+
+    def dispersed_positions(self, offset_enu_m):
+        """Nominal positions plus ENU offsets ``(K, 3)`` m, kept ``min_depth_m`` below the sphere."""
+        off = np.asarray(offset_enu_m, dtype=np.float64).reshape(-1, 3)
+        r = self.fit.mascons.r_pa_m + np.einsum("ki,kij->kj", off, self.enu)
+        rn = np.linalg.norm(r, axis=1)
+        top = self.r_sphere_m - self.min_depth_m
+        over = rn > top
+        if np.any(over):
+            r[over] *= (top / rn[over])[:, None]
+        return r
+
+    def anomaly(self, mass_scale, offset_enu_m):
+        """The run's anomaly: point-mass rows and the high-pass coefficients.
+
+        Parameters
+        ----------
+        mass_scale : array_like (K,)
+            ``e_k``: dispersed GM = GM_k (1 + e_k).
+        offset_enu_m : array_like (K, 3)
+            East/north/up offsets of the points, m.
+
+        Returns
+        -------
+        rows : numpy.ndarray (2J, 4)
+            ``[x, y, z, gm]`` PA: the dispersed points then the nominal ones with negated GMs,
+            for the J basins with a non-zero draw (empty when every draw is zero).
+        dC, dS : numpy.ndarray (L+1, L+1) or None
+            Minus the degree ``<= L`` expansion of those rows (GM and R of the field): the
+            anomaly has no long-wavelength part (GM, centre of mass and degrees <= L
+            unchanged). None when every draw is zero.
+        """
+        ms = self.fit.mascons
+        k = len(ms)
+        e = np.asarray(mass_scale, dtype=np.float64).reshape(k)
+        off = np.asarray(offset_enu_m, dtype=np.float64).reshape(k, 3)
+        j = np.nonzero((e != 0.0) | np.any(off != 0.0, axis=1))[0]
+        if j.size == 0:
+            return np.zeros((0, 4)), None, None
+        r1 = self.dispersed_positions(off)[j]
+        g1 = ms.gm_m3ps2[j] * (1.0 + e[j])
+        rows = np.empty((2 * j.size, 4))
+        rows[: j.size, :3] = r1
+        rows[: j.size, 3] = g1
+        rows[j.size:, :3] = ms.r_pa_m[j]
+        rows[j.size:, 3] = -ms.gm_m3ps2[j]
+        L = self.fit.base_degree
+        C, S = point_mass_coefficients(rows[:, :3], rows[:, 3], self.fit.gm_ref_m3ps2, self.fit.r_ref_m, L)
+        return np.ascontiguousarray(rows), -C, -S
+
+    def describe(self):
+        d = self.fit.describe()
+        d.pop("r_pa_m", None)
+        d["use"] = ("per run: (dispersed - nominal) point masses minus their degree <= "
+                    f"{self.fit.base_degree} expansion; nominal truth = the field alone")
+        d["min_depth_m"] = self.min_depth_m
+        return d
+
+
+def basin_table(names):
+    """``[(name, lat_deg, lon_deg)]`` of basins named (case-insensitive) in :data:`DEFAULT_BASINS`.
+
+    Raises
+    ------
+    KeyError
+        Naming the unknown basins and the known ones.
+    """
+    table = {b[0].lower(): b for b in DEFAULT_BASINS}
+    unknown = [n for n in names if str(n).lower() not in table]
+    if unknown:
+        raise KeyError(f"unknown mascon basin(s) {', '.join(map(str, unknown))} (known: {', '.join(sorted(table))})")
+    return [(str(n), table[str(n).lower()][1], table[str(n).lower()][2]) for n in names]
+
+
+def fit_settings(cfg):
+    """The ``gravity.mascons`` settings of a config with the defaults filled in."""
+    s = dict(BASIN_FIT_DEFAULTS)
+    s.update(((cfg.get("gravity") or {}).get("mascons") or {}))
+    return s
+
+
+def _fit_key(field, basins, settings, r_sphere_m):
+    import hashlib
+    import json
+
+    h = hashlib.sha256()
+    h.update(json.dumps({"version": BASIN_FIT_VERSION, "basins": [list(b) for b in basins],
+                         "settings": {k: settings[k] for k in sorted(BASIN_FIT_DEFAULTS)},
+                         "gm": float(field.gm_m3ps2), "r": float(field.r_ref_m), "nmax": int(field.nmax),
+                         "mmax": int(field.mmax), "r_sphere": float(r_sphere_m)}, sort_keys=True).encode())
+    h.update(np.ascontiguousarray(field.C).tobytes())
+    h.update(np.ascontiguousarray(field.S).tobytes())
+    return h.hexdigest()
+
+
+def cache_dir(cfg):
+    """Folder of the on-disk fit cache: ``$LUNARMC_CACHE_DIR`` or ``<paths.results_dir>/.cache``."""
+    import os
+    from pathlib import Path
+
+    env = os.environ.get("LUNARMC_CACHE_DIR")
+    if env:
+        return Path(env)
+    return Path(str(((cfg.get("paths") or {}).get("results_dir")) or "results")) / ".cache"
+
+
+_FITS: dict = {}
+
+
+def cached_basin_fit(cfg, field, names, use_cache=True):
+    """:func:`fit_basin_mascons` of ``field`` for the basins ``names`` with the config's settings.
+
+    A pure function of the field's coefficients, the basins and ``gravity.mascons``: the
+    result is kept in memory and on disk (:func:`cache_dir`, ``mascon_fit_<key>.json``,
+    key = SHA-256 of those inputs and :data:`BASIN_FIT_VERSION`, written atomically), so a
+    study pays the fit (a few seconds) once, whichever job needs it first; a cached fit is
+    the same to the last bit as a fresh one (JSON keeps every float).
+
+    Returns
+    -------
+    (BasinFit, dict)
+        The fit and ``{"cache": "memory" | "disk" | "computed", "key": ..., "path": ...}``.
+    """
+    import json
+    import os
+
+    basins = basin_table(names)
+    s = fit_settings(cfg)
+    r_sphere = float((cfg.get("constants") or {}).get("r_moon_sphere_m", R_MOON_SPHERE_M))
+    key = _fit_key(field, basins, s, r_sphere)
+    if key in _FITS:
+        return _FITS[key], {"cache": "memory", "key": key}
+    path = cache_dir(cfg) / f"mascon_fit_{key[:24]}.json"
+    if use_cache and path.is_file():
+        try:
+            d = json.loads(path.read_text())
+            if d.get("key") == key:
+                fit = BasinFit.from_description(d["fit"])
+                _FITS[key] = fit
+                return fit, {"cache": "disk", "key": key, "path": str(path)}
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # unreadable cache entry: recompute and overwrite
+    fit = fit_basin_mascons(field, basins, base_degree=int(s["base_degree"]),
+                            fit_altitude_m=float(s["fit_altitude_km"]) * 1e3, cap_radius_deg=float(s["cap_radius_deg"]),
+                            grid_step_deg=float(s["grid_step_deg"]),
+                            depth_bounds_m=tuple(float(v) * 1e3 for v in s["depth_km"]),
+                            max_offset_deg=float(s["max_offset_deg"]),
+                            check_altitude_m=float(s["check_altitude_km"]) * 1e3, r_sphere_m=r_sphere)
+    # round-trip through the description so that fresh and cached fits are identical
+    fit = BasinFit.from_description(json.loads(json.dumps(fit.describe())))
+    _FITS[key] = fit
+    info = {"cache": "computed", "key": key}
+    if use_cache:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+            tmp.write_text(json.dumps({"key": key, "fit": fit.describe()}, indent=1))
+            os.replace(tmp, path)
+            info["path"] = str(path)
+        except OSError as exc:  # a read-only results folder: the fit is still used
+            info["cache_error"] = str(exc)
+    return fit, info
