@@ -26,6 +26,13 @@ Kinds
     a placeholder for an error the runner computes itself (orbit determination by the
     filter); ``params`` is a free mapping of settings (e.g. station noise) and the source's
     stream is available to the runner via ``source_generator(run_ss, name)``. No input column.
+``field``
+    a random field the mission adapter draws itself, once per run, from the source's own
+    stream ``source_generator(run_ss, name)`` (e.g. ``gravity_coefficients``: a zero-mean
+    normal perturbation of hundreds of gravity coefficients, too many for input columns);
+    ``params`` is a free mapping the adapter validates. No input column: the one-at-a-time
+    ranking switches it on alone; sampled designs see it as variance no column explains.
+    Disabled: no perturbation.
 
 Units
 -----
@@ -52,7 +59,7 @@ from scipy import stats
 from lunarmc.errors import ConfigError
 
 DISTRIBUTIONS = ("normal", "truncnormal", "uniform", "mvnormal", "fixed")
-KINDS = ("bias", "process", "mismatch", "navigation")
+KINDS = ("bias", "process", "mismatch", "navigation", "field")
 ACTS_ON = ("truth", "onboard")
 
 #: SI units a source's samples may carry.
@@ -100,6 +107,7 @@ _KEYS_BY_KIND = {
     "process": _COMMON_KEYS | {"distribution", "params", "unit", "dims", "correlation_time_s", "sample_dt_s"},
     "mismatch": _COMMON_KEYS | {"truth", "onboard"},
     "navigation": _COMMON_KEYS | {"params", "unit"},
+    "field": _COMMON_KEYS | {"params", "unit"},
 }
 _PARAM_KEYS = {
     "normal": ({"sigma"}, {"mean", "unit"}),
@@ -119,13 +127,13 @@ class ErrorSource:
     name, group : str
         Unique name (input-column prefix, stream key) and ranking group.
     kind : str
-        ``bias``, ``process``, ``mismatch`` or ``navigation``.
+        ``bias``, ``process``, ``mismatch``, ``navigation`` or ``field``.
     distribution : str or None
-        One of :data:`DISTRIBUTIONS` (bias, process); None for mismatch and navigation.
+        One of :data:`DISTRIBUTIONS` (bias, process); None for mismatch, navigation and field.
     params : dict
         SI parameters as float arrays of length ``size`` (``mean``, ``sigma``, ``low``,
         ``high``, ``value``; ``cov`` and its lower Cholesky factor ``chol`` of shape
-        (size, size)); for ``navigation`` the free mapping as given.
+        (size, size)); for ``navigation`` and ``field`` the free mapping as given.
     unit : str
         SI unit of the samples (``""`` for mismatch and navigation sources).
     dims : tuple of str
@@ -134,7 +142,7 @@ class ErrorSource:
         ``truth`` or ``onboard``.
     enabled : bool
         Disabled: bias at its nominal value, process off, mismatch off (truth = onboard),
-        navigation perfect.
+        navigation perfect, field unperturbed.
     correlation_time_s, sample_dt_s : float or None
         Gauss-Markov correlation time and sample interval, s (process only).
     truth, onboard : dict or None
@@ -166,8 +174,8 @@ class ErrorSource:
 
     @property
     def columns(self) -> list[str]:
-        """Input-table columns of the source (empty for process and navigation sources)."""
-        if self.kind in ("process", "navigation"):
+        """Input-table columns of the source (empty for process, navigation and field sources)."""
+        if self.kind in ("process", "navigation", "field"):
             return []
         if self.kind == "mismatch" or not self.dims:
             return [self.name]
@@ -419,13 +427,13 @@ def parse_error_source(spec: Mapping, path: str = "error_source") -> ErrorSource
     ----------
     spec : mapping
         ``name`` (identifier, no dots), ``group`` (default: the name), ``kind`` (``bias``
-        default, ``process``, ``mismatch``, ``navigation``), ``enabled`` (default true),
+        default, ``process``, ``mismatch``, ``navigation``, ``field``), ``enabled`` (default true),
         ``acts_on`` (``truth`` default or ``onboard``), ``description``; for bias/process
         ``distribution``, ``params``, ``unit`` (SI, required) and ``dims`` (optional list of
         component names); for process ``correlation_time_s`` (>= 0, may be ``.inf``) and
         ``sample_dt_s`` (> 0), ``distribution: normal`` without ``mean``; for mismatch
         ``truth`` and ``onboard`` mappings with the same ``"section.key"`` keys; for
-        navigation an optional free ``params`` mapping and ``unit``.
+        navigation and field an optional free ``params`` mapping and ``unit``.
     path : str
         Dotted config path of ``spec`` for error messages.
 
@@ -474,7 +482,7 @@ def parse_error_source(spec: Mapping, path: str = "error_source") -> ErrorSource
             raise ConfigError(f"{path}.onboard", f"truth and onboard must set the same keys (differ in: {', '.join(diff)})")
         return ErrorSource(distribution=None, params={}, **common, **sides)
 
-    if kind == "navigation":
+    if kind in ("navigation", "field"):
         params = spec.get("params", {})
         if not isinstance(params, Mapping):
             raise ConfigError(f"{path}.params", "expected a mapping")
@@ -688,6 +696,10 @@ def apply_mismatches(cfg: Mapping, sources: Iterable[ErrorSource], active: Mappi
 #: Mare-basin mascons dispersed by default (models.md lists these and more).
 MASCON_BASINS = ("imbrium", "serenitatis", "crisium", "nectaris", "humorum", "orientale")
 
+#: Default parameters of ``gravity_coefficients`` (justified in :mod:`lunarmc.gravity.uncertainty`).
+GRAVITY_COEFFICIENT_PARAMS = {"model": "auto", "kaula_k": 2.5e-4, "kaula_scale": 0.5, "taper_degree": 20,
+                              "taper_power": 3.5, "degree_min": 2, "degree_max": 30, "sigma_scale": 1.0}
+
 
 def _mismatch(name, group, keys, description):
     return {
@@ -702,12 +714,19 @@ def _gravity_and_forces() -> list[dict]:
     return [
         {"name": "mascon_mass_scale", "group": "gravity_model", "kind": "bias", "distribution": "normal",
          "params": {"sigma": 20.0, "unit": "%"}, "unit": "1", "dims": list(MASCON_BASINS), "acts_on": "truth",
-         "description": "relative error of each truth point-mascon mass (mass x (1 + value)); "
-                        "used when forces.truth.mascons is on"},
+         "description": "relative error of each basin's point-mascon GM (GM x (1 + value)), fitted to the truth "
+                        "field's basin signal; the run adds dispersed minus nominal, high-passed above "
+                        "gravity.mascons.base_degree; used when forces.truth.mascons is on"},
         {"name": "mascon_position", "group": "gravity_model", "kind": "bias", "distribution": "normal",
          "params": {"sigma": 20.0, "unit": "km"}, "unit": "m",
          "dims": [f"{b}_{ax}_m" for b in MASCON_BASINS for ax in ("e", "n", "u")], "acts_on": "truth",
-         "description": "east/north/up offset of each truth point mascon; used when forces.truth.mascons is on"},
+         "description": "east/north/up offset of each basin's point mascon; used when forces.truth.mascons is on"},
+        {"name": "gravity_coefficients", "group": "gravity_model", "kind": "field", "acts_on": "truth",
+         "params": dict(GRAVITY_COEFFICIENT_PARAMS),
+         "description": "zero-mean normal perturbation of the truth field's coefficients (formal sigmas if the "
+                        "file has them, else sigma_n = kaula_scale kaula_k / n^2 min(1, (n / taper_degree)^"
+                        "taper_power) for degree_min <= n <= degree_max; lunarmc.gravity.uncertainty), one draw "
+                        "per run from this source's stream; used when forces.truth.gravity_uncertainty is on"},
         _mismatch("gravity_field_truncation", "gravity_model", ["gravity.degree", "gravity.file"],
                   "truth field at gravity.truth.degree vs onboard at gravity.onboard.degree (off: truth = onboard)"),
         _mismatch("third_body_earth", "third_bodies", ["forces.earth"], "Earth third-body perturbation"),
