@@ -18,8 +18,12 @@ gravity:
     missing_file: builtin
 
 forces:
+  # mascons / gravity_uncertainty: each Monte Carlo run adds a zero-mean anomaly to the truth
+  # field (the basins' mass and position uncertainty, the coefficients' uncertainty); the
+  # nominal truth is the field alone
   truth: {earth: true, sun: true, jupiter: true, srp: true, earth_shadow: true,
-          relativity: true, tide: true, drag: true, mascons: false, rotation: de421}
+          relativity: true, tide: true, drag: true, mascons: true, gravity_uncertainty: true,
+          rotation: de421}
   onboard: {earth: true, sun: false, jupiter: false, srp: false, earth_shadow: false,
             relativity: false, tide: false, drag: false, mascons: false, rotation: de421}
 

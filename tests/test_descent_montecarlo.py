@@ -73,7 +73,7 @@ def _items(cfg, run_ids, key="descent/test"):
     return [(int(r["run_id"]), r, seed_sequence_from_seed(int(r["seed"])), srcs) for r in inp.to_dict("records")]
 
 
-def _disable(cfg, kinds=("bias", "process", "navigation", "mismatch")):
+def _disable(cfg, kinds=("bias", "process", "navigation", "field", "mismatch")):
     return {s.name: {"enabled": False} for s in mc.sources(cfg) if s.kind in kinds}
 
 
@@ -88,8 +88,9 @@ def _same(a: dict, b: dict) -> bool:
 def test_zero_dispersion_run_equals_nominal_summary(base_cfg, terrain, which):
     # dispersions_off: every bias/process source disabled, model mismatches at their
     # defaults (truth = the full config truth); all_off: mismatches off too (truth = onboard).
-    kinds = ("bias", "process", "navigation") if which == "dispersions_off" else ("bias", "process", "navigation",
-                                                                                  "mismatch")
+    kinds = ("bias", "process", "navigation", "field")
+    if which == "all_off":
+        kinds += ("mismatch",)
     cfg = _with_overrides(base_cfg, _disable(base_cfg, kinds))
     ctx = _ctx(cfg, terrain)
     (rid, row, rss, srcs), = _items(cfg, [0])
@@ -211,7 +212,7 @@ def test_dem_height_error_raises_the_free_fall(base_cfg, terrain):
     # onboard DEM 0.5 m above the truth: engine cut-off 4.5 m above the true ground, so
     # v_td^2 - v_td0^2 = 2 g 0.5 m (energy; g = GM/r^2 at the site; the 4 m/s cut-off
     # speeds are < 0.05 m/s, third bodies and rotation change g by < 1e-4): 1 %.
-    off = _disable(base_cfg, ("bias", "process", "navigation"))
+    off = _disable(base_cfg, ("bias", "process", "navigation", "field"))
     cfg0 = _with_overrides(base_cfg, off)
     cfg1 = _with_overrides(base_cfg, {**off, "dem_height_error": {"enabled": True, "distribution": "fixed",
                                                                    "params": {"value": 0.5}}})
@@ -257,7 +258,7 @@ def test_dispersed_start_rtn_and_ignition_delay(base_cfg, terrain):
 def test_safe_landing_false_on_a_hazard(base_cfg, terrain):
     from lunarmc.terrain import evaluate_point
 
-    off = _disable(base_cfg, ("bias", "process", "navigation"))
+    off = _disable(base_cfg, ("bias", "process", "navigation", "field"))
     cfg = _with_overrides(base_cfg, off)
     it = _items(cfg, [0])[0]
     clean = mc.run_one(_ctx(cfg, terrain), *it)
@@ -285,37 +286,69 @@ def test_safe_landing_false_on_a_hazard(base_cfg, terrain):
     assert m["touchdown_slope_deg"] == pytest.approx(ps.slope_deg, abs=1e-12)
 
 
+def _high_pass_point_mass(p, r_k, base_degree):
+    """Acceleration (m/s^2 per unit GM) at ``p`` of a point mass at ``r_k`` minus its degree
+    <= L part, computed independently of lunarmc's coefficients and SH kernel: the potential
+    ``sum_n<=L r_k^n / r^(n+1) P_n(cos psi)`` (addition theorem collapsed onto the angle
+    between the two points; numpy's Legendre series), differentiated by central differences
+    (h = 1 m: truncation ~1e-25, rounding ~1e-22 against gradients ~1e-13 m/s^2 per GM)."""
+    def u_low(x):
+        r = np.linalg.norm(x)
+        rk = np.linalg.norm(r_k)
+        mu = float(x @ r_k / (r * rk))
+        c = [(rk ** n / r ** (n + 1)) for n in range(base_degree + 1)]
+        return float(np.polynomial.legendre.legval(mu, c))
+    g = np.zeros(3)
+    for j in range(3):
+        e = np.zeros(3)
+        e[j] = 1.0
+        g[j] = (u_low(p + e) - u_low(p - e)) / 2.0
+    d = p - r_k
+    return -d / np.linalg.norm(d) ** 3 - g
+
+
 def test_mascon_dispersions(base_cfg, terrain):
     from lunarmc.core.forces import accel_mci
 
-    off = _disable(base_cfg, ("bias", "process", "navigation"))
+    off = _disable(base_cfg, ("bias", "process", "navigation", "field"))
     scale = {"enabled": True, "distribution": "fixed", "params": {"value": [0.2, 0, 0, 0, 0, 0]}}
     cfg = _with_overrides(base_cfg, {**off, "mascon_mass_scale": scale})
     cfg["forces"]["truth"]["mascons"] = True
     ctx = _ctx(cfg, terrain)
-    assert ctx.mascons_on and ctx.entry.mascons.names[0] == "imbrium"
+    mm = ctx.anomaly.mascons
+    assert ctx.mascons_on and mm.names[0] == "imbrium"
     it = _items(cfg, [0])[0]
-    spec = mc._run_spec(ctx, 0, it[1], it[3])
-    # the run's extra truth acceleration is +20 % of the nominal Imbrium point mass: its
-    # magnitude at the site equals 0.2 GM / d^2 (the other dispersed/nominal pairs cancel;
-    # 1e-9 relative: they cancel to round-off of the ~1e-4 m/s^2 terms)
-    mm = ctx.entry.mascons
+    spec = mc._run_spec(ctx, 0, it[1], it[3], it[2])
+    # the run's extra truth acceleration is +20 % of the nominal Imbrium point mass above the
+    # base degree (the other basins have zero draws and add nothing), against an independent
+    # evaluation of that high-passed point mass; 1e-8 relative: the difference of two full
+    # accelerations (1.6 m/s^2) carries ~1e-16 * 1.6 m/s^2 of rounding on a ~1e-5 m/s^2 term
     fa0 = ctx.setup.truth.force_arrays
     t = ctx.setup.t0_tdb_s + 500.0
     p_pa = ctx.setup.site.site_pa_m * 1.001
     p = ctx.setup.site.pa_to_mci(t, p_pa)
     a_m = np.array(accel_mci(t, *p, 0.0, 0.0, 0.0, 2400.0, spec.fa, spec.work))
     a_0 = np.array(accel_mci(t, *p, 0.0, 0.0, 0.0, 2400.0, fa0, ctx.setup.work))
-    d = np.linalg.norm(mm.r_pa_m[0] - p_pa)
-    assert np.linalg.norm(a_m - a_0) == pytest.approx(0.2 * mm.gm_m3ps2[0] / d ** 2, rel=1e-9)
+    gm = mm.fit.mascons.gm_m3ps2[0]
+    ref_pa = 0.2 * gm * _high_pass_point_mass(p_pa, mm.fit.mascons.r_pa_m[0], mm.fit.base_degree)
+    ref = ctx.setup.site.pa_to_mci(t, ref_pa)   # a rotation (both frames are Moon-centred)
+    assert np.linalg.norm(a_m - a_0 - ref) < 1e-8 * np.linalg.norm(ref)
+    # the high pass matters: the raw point mass (0.2 GM / d^2) differs by more than 10 %
+    d = np.linalg.norm(mm.fit.mascons.r_pa_m[0] - p_pa)
+    assert abs(np.linalg.norm(a_m - a_0) / (0.2 * gm / d ** 2) - 1.0) > 0.1
     res = mc.run_one(ctx, *it)
     assert res["status"] == "ok"
     # zero mascon dispersion: the plain truth field, bit-identical to mascons off
     cfg0 = _with_overrides(base_cfg, off)
+    cfg0["forces"]["truth"]["mascons"] = False
     cfg0m = copy.deepcopy(cfg0)
     cfg0m["forces"]["truth"]["mascons"] = True
+    ctx0m = _ctx(cfg0m, terrain)
+    assert ctx0m.mascons_on
+    spec0 = mc._run_spec(ctx0m, 0, *_items(cfg0m, [0])[0][1:2], _items(cfg0m, [0])[0][3], _items(cfg0m, [0])[0][2])
+    assert spec0.fa is ctx0m.setup.truth.force_arrays         # the nominal arrays themselves
     a = mc.run_one(_ctx(cfg0, terrain), *_items(cfg0, [0])[0])
-    b = mc.run_one(_ctx(cfg0m, terrain), *_items(cfg0m, [0])[0])
+    b = mc.run_one(ctx0m, *_items(cfg0m, [0])[0])
     assert _same(a["metrics"], b["metrics"])
     assert res["metrics"]["fuel_kg"] != a["metrics"]["fuel_kg"]
 

@@ -10,6 +10,7 @@ state (finite.py's ``thrust_arc`` with the ProjectBackend coasts: the machinery 
 finite-burn loss); the burn's delta-v centroid against quadrature."""
 
 import copy
+import dataclasses
 import math
 
 import numpy as np
@@ -41,14 +42,17 @@ def setup():
     off = copy.deepcopy(cfg)
     off["rendezvous"]["finite"]["monte_carlo"] = False
     srcs = M.sources(cfg)
+    # nominal runs: the gravity-coefficient uncertainty (a ``field`` source) off too
+    srcs_nominal = [dataclasses.replace(s, enabled=False) if s.kind == "field" else s for s in srcs]
     return {"cfg": cfg, "on": M.prepare(cfg, _Sc()), "off": M.prepare(off, _Sc()), "srcs": srcs,
+            "srcs_nominal": srcs_nominal,
             "rows": sample_inputs(srcs, [0, 1], 77, "rendezvous/finite-mc").to_dict("records")}
 
 
 @pytest.fixture(scope="module")
 def nominal(setup):
     """The nominal run (all errors off, truth = onboard model, perfect navigation), finite burns."""
-    return M.simulate_run(setup["on"], dict(MISMATCHES_OFF), seed_sequence_from_seed(1), setup["srcs"],
+    return M.simulate_run(setup["on"], dict(MISMATCHES_OFF), seed_sequence_from_seed(1), setup["srcs_nominal"],
                           navigation="perfect", keep_details=True)
 
 
@@ -84,7 +88,7 @@ def test_switch_off_is_the_impulsive_truth(setup, monkeypatch):
     assert res_f["status"] == "ok" and not any("burn_s" in e for e in res_f["events"])
     # independent replay of the perfect-navigation run
     det = res["details"]
-    fa = M._truth_model(ctx, srcs, row)[0]
+    fa = M.run_truth(ctx, srcs, row, seed_sequence_from_seed(int(row["seed"])))[0]  # with the run's anomaly
     from lunarmc.forces import make_work
 
     work = make_work(fa)

@@ -139,8 +139,12 @@ def test_perfect_navigation_without_errors_reaches_the_aim(setup):
     time miss < 0.01 s. The relative position to the orbiter at the aim time is the
     aim geometry: 50 km ahead along the orbit (angle 50 km / r_o) and 10 km above,
     i.e. in the orbiter's rectilinear LVLH ((r_o + 10 km) cos(th) - r_o,
-    (r_o + 10 km) sin(th)); within 50 m."""
+    (r_o + 10 km) sin(th)); within 50 m. (The gravity-coefficient uncertainty, a ``field``
+    source, is switched off: truth = onboard.)"""
+    import dataclasses
+
     _, ctx, srcs = setup
+    srcs = [dataclasses.replace(s, enabled=False) if s.kind == "field" else s for s in srcs]
     res = M.simulate_run(ctx, dict(MISMATCHES_OFF), seed_sequence_from_seed(1), srcs, navigation="perfect")
     assert res["status"] == "ok", res["reason"]
     m = res["metrics"]

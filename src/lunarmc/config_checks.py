@@ -45,3 +45,10 @@ def _check_rendezvous(cfg: dict) -> None:
         from lunarmc.rendezvous.simulate import check_config
 
         check_config(cfg)
+
+
+@register
+def _check_gravity_anomaly(cfg: dict) -> None:
+    from lunarmc.gravity.anomaly import check_config
+
+    check_config(cfg)

@@ -67,15 +67,29 @@ def load_gravity(cfg: Mapping, which: str = "truth"):
     return field, note
 
 
+#: Switches of ``forces.<which>`` that describe the Monte Carlo truth's per-run gravity anomaly
+#: (mascon dispersion, coefficient uncertainty), not the packed nominal model.
+ANOMALY_SWITCHES = ("mascons", "gravity_uncertainty")
+
+
 def force_config(cfg: Mapping, which: str = "truth", spacecraft: Mapping | None = None, **overrides):
-    """The :class:`lunarmc.forces.ForceModelConfig` of ``forces.<which>`` plus constants."""
+    """The :class:`lunarmc.forces.ForceModelConfig` of ``forces.<which>`` plus constants.
+
+    The anomaly switches (:data:`ANOMALY_SWITCHES`) are not part of a nominal model: in a
+    study config ``forces.truth.mascons`` / ``gravity_uncertainty`` say that each Monte Carlo
+    run adds a zero-mean anomaly to the truth field (:mod:`lunarmc.gravity.mascons`,
+    :mod:`lunarmc.gravity.uncertainty`), so the nominal model has neither; explicit point
+    mascons are packed only when given (``overrides["mascons"]`` or :func:`build_model`'s
+    ``mascons``).
+    """
     from lunarmc.forces import ForceModelConfig
 
     k = cfg["constants"]
     sc = dict(cfg.get("spacecraft", {})) if spacecraft is None else dict(spacecraft)
     sc.pop("mass_kg", None)
+    switches = {key: val for key, val in dict(cfg["forces"][which]).items() if key not in ANOMALY_SWITCHES}
     return ForceModelConfig.from_switches(
-        cfg["forces"][which],
+        switches,
         spacecraft=sc,
         srp_1au_npm2=k["srp_1au_npm2"],
         gm_earth_m3ps2=k["gm_earth_m3ps2"],
@@ -104,7 +118,9 @@ def build_model(cfg: Mapping, which: str, t_start_tdb_s: float, t_end_tdb_s: flo
     spacecraft : mapping, optional
         area_m2, cr, cd of the vehicle (default: the config's ``spacecraft`` block).
     mascons : (K, 4) array, optional
-        point mascons [x_pa_m, y_pa_m, z_pa_m, gm_m3ps2] when ``forces.<which>.mascons``.
+        explicit point mascons [x_pa_m, y_pa_m, z_pa_m, gm_m3ps2] packed into the model (the
+        ``forces.<which>.mascons`` switch of a study config is the Monte Carlo's per-run
+        dispersion and does not pack anything here, see :func:`force_config`).
     ephemeris_table : EphemerisTable, optional
         reuse a table (truth and onboard can share one).
     """
@@ -114,6 +130,13 @@ def build_model(cfg: Mapping, which: str, t_start_tdb_s: float, t_end_tdb_s: flo
     if which not in ("truth", "onboard"):
         raise InputError(f"model must be 'truth' or 'onboard', got {which!r}")
     field, note = load_gravity(cfg, which)
+    if mascons is not None and len(mascons) and "mascons" not in overrides:
+        overrides = {**overrides, "mascons": True}
+    if which == "onboard":
+        on = [k for k in ANOMALY_SWITCHES if (cfg["forces"]["onboard"] or {}).get(k)]
+        if on:
+            raise ConfigError(f"forces.onboard.{on[0]}", "the onboard models have no per-run gravity anomaly "
+                                                         "(mascon dispersion, coefficient uncertainty); switch it off")
     fcfg = force_config(cfg, which, spacecraft=spacecraft, **overrides)
     table = ephemeris_table
     if table is None and needs_ephemeris(fcfg):

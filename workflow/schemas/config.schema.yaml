@@ -51,7 +51,14 @@ $defs:
       relativity: {type: boolean, default: false}
       tide: {type: boolean, default: false}
       drag: {type: boolean, default: false}
-      mascons: {type: boolean, default: false}
+      mascons:
+        description: "truth only: each Monte Carlo run adds the dispersion of the basin point mascons fitted to the truth field (gravity.mascons; sources mascon_mass_scale, mascon_position) as a zero-mean anomaly; the nominal model is the field alone. Must be false onboard."
+        type: boolean
+        default: false
+      gravity_uncertainty:
+        description: "truth only: each Monte Carlo run adds a zero-mean perturbation of the truth field's coefficients (source gravity_coefficients: the file's sigmas, or a Kaula degree-variance model); the nominal model is the field alone. Must be false onboard."
+        type: boolean
+        default: false
       rotation:
         description: Moon orientation - de421 librations, uniform rotation about MCI z, or none (inertial)
         type: string
@@ -139,6 +146,25 @@ properties:
     properties:
       truth: {$ref: "#/$defs/gravity_model", default: {}}
       onboard: {$ref: "#/$defs/gravity_model", default: {}}
+      mascons:
+        description: "fit of the basin point mascons to the truth field (lunarmc.gravity.mascons.fit_basin_mascons): one point mass per basin of the mascon_mass_scale dims, fitted (GM, depth, position) to the field above base_degree on caps around the basins; used when forces.truth.mascons is on. Cached on disk by content (<results_dir>/.cache or $LUNARMC_CACHE_DIR)."
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          base_degree: {description: "degree L of the long-wavelength part the basin signal is taken above (and that the dispersion leaves unchanged)", type: integer, minimum: 1, default: 8}
+          fit_altitude_km: {description: height of the fit grid above the reference sphere, type: number, exclusiveMinimum: 0, default: 30.0}
+          check_altitude_km: {description: height of the held-out check grid (shifted by half a step), type: number, exclusiveMinimum: 0, default: 60.0}
+          cap_radius_deg: {description: radius of the cap sampled around each basin centre, type: number, exclusiveMinimum: 0, maximum: 90, default: 10.0}
+          grid_step_deg: {description: spacing of the (nearly equal-area) sample grid, type: number, exclusiveMinimum: 0, maximum: 10, default: 1.0}
+          depth_km:
+            description: bounds of the fitted depths below the reference sphere (the lower bound is also the shallowest a dispersed point may go)
+            type: array
+            items: {type: number, exclusiveMinimum: 0}
+            minItems: 2
+            maxItems: 2
+            default: [10.0, 600.0]
+          max_offset_deg: {description: largest shift of a fitted point from its basin centre, per latitude / longitude, type: number, exclusiveMinimum: 0, maximum: 30, default: 8.0}
   forces:
     type: object
     additionalProperties: false

@@ -10,7 +10,7 @@ The :class:`~lunarmc.descent.simulate.DescentSetup` (terrain, site selection, st
 geometry, solved aim point, truth and onboard models) is built **once per process** for the
 config the adapter flies, :func:`setup_config` (the scenario config with the default
 model-mismatch switches applied, :func:`lunarmc.mc.dispersions.apply_mismatches`, and the
-point mascons switched off, see below), and cached (:func:`cached_setup`): scenarios and
+per-run gravity anomaly switched off, see below), and cached (:func:`cached_setup`): scenarios and
 chunks with the same models and terrain share it. Truth force arrays are cached per
 distinct combination of mismatch switches that the runs use (built lazily, so the
 one-at-a-time ranking, which switches each mismatch alone, builds one model per case
@@ -41,15 +41,18 @@ One run (``run_one``)
    evaluation of the touchdown point (on the true DEM) is unaffected. In filter runs the
    offset goes to the filter as ``sensor_errors["dem_height_error_m"]`` (its altimeter
    model sees the true terrain) and the guidance parameters are not shifted.
-6. **Point mascons** (only when ``forces.truth.mascons`` is on): the six default basins
-   (the ``dims`` of ``mascon_mass_scale``, :data:`lunarmc.gravity.mascons.DEFAULT_BASINS`)
-   are fitted once (:func:`lunarmc.gravity.mascons.fit_mascons`, residual
-   ``gravity.truth`` minus ``gravity.onboard`` on a 2 deg global grid at 30 km, depth
-   50/100/150 km). The truth field already contains their signal, so a run adds the
-   *dispersion* of the mascons: the dispersed set (GM x (1 + ``mascon_mass_scale``),
-   position + ``mascon_position`` east/north/up at the mascon) minus the nominal set
-   (negative GMs). A run with zero mascon dispersions uses the field alone (bit-identical
-   to mascons off). The setup (aim point) is solved without mascons.
+6. **Gravity anomaly** (:mod:`lunarmc.gravity.anomaly`): with ``forces.truth.mascons`` the
+   basin point mascons fitted once per study to the truth field's basin signal
+   (:func:`lunarmc.gravity.mascons.cached_basin_fit`; basins = the ``dims`` of
+   ``mascon_mass_scale``) are dispersed by ``mascon_mass_scale`` (GM x (1 + e)) and
+   ``mascon_position`` (east/north/up at the point) and the run adds the dispersed minus the
+   nominal points, high-passed above ``gravity.mascons.base_degree``; with
+   ``forces.truth.gravity_uncertainty`` the ``gravity_coefficients`` source draws a
+   perturbation of the truth coefficients from its own stream. Both are one separate term of
+   the run's truth force arrays (:func:`lunarmc.forces.with_anomaly`), the nominal truth
+   field untouched. A run with zero mascon draws and the coefficient source off flies the
+   setup's truth arrays themselves (bit-identical to the field alone). The setup (aim point)
+   is solved without the anomaly.
 7. **Navigation**: ``perfect`` - the guidance sees the truth; sensor biases and noise
    sources are unused. ``filter`` - :func:`lunarmc.navigation.descent.simulate_filtered`
    with the run's sensor errors and the generator ``source_generator(run_ss,
@@ -86,7 +89,6 @@ from __future__ import annotations
 import importlib
 import json
 import math
-import re
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -223,9 +225,10 @@ def setup_config(cfg: Mapping, srcs=None) -> dict:
     """The config the adapter's :class:`DescentSetup` is built from.
 
     ``cfg`` with the default model-mismatch switches of ``srcs`` (default
-    :func:`sources` of ``cfg``) applied, point mascons switched off in the truth (they are
-    added per run, see the module docstring) and ``descent.inject_zero_thrust_run``
-    removed (it does not change the setup).
+    :func:`sources` of ``cfg``) applied, the per-run anomaly switches (``mascons``,
+    ``gravity_uncertainty``) switched off in the truth (the anomaly is added per run, see the
+    module docstring) and ``descent.inject_zero_thrust_run`` removed (it does not change the
+    setup).
 
     Raises
     ------
@@ -240,6 +243,7 @@ def setup_config(cfg: Mapping, srcs=None) -> dict:
     c = apply_mismatches(cfg, srcs)
     if isinstance((c.get("forces") or {}).get("truth"), Mapping):
         c["forces"]["truth"]["mascons"] = False
+        c["forces"]["truth"]["gravity_uncertainty"] = False
     d = c.get("descent")
     if isinstance(d, Mapping) and INJECT_KEY in d:
         d = dict(d)
@@ -262,7 +266,7 @@ class _SetupEntry:
     setup: Any
     cfg: dict
     truth: dict = field(default_factory=dict)      # switch key -> (force arrays, work, description)
-    mascons: Any = None                            # _MasconModel or None (not built yet / off)
+    anomalies: dict = field(default_factory=dict)  # anomaly key -> TruthAnomaly
     ephemeris_table: Any = None
 
 
@@ -310,58 +314,35 @@ def clear_cache() -> None:
     _SETUPS.clear()
 
 
-# =============================================================================== mascons
-@dataclass(frozen=True)
-class _MasconModel:
-    names: tuple            # basin names as in the source dims (lower case)
-    r_pa_m: np.ndarray      # (K, 3) nominal positions, PA
-    gm_m3ps2: np.ndarray    # (K,) nominal GMs
-    enu: np.ndarray         # (K, 3, 3) rows east, north, up at each mascon (PA)
-    description: dict
+# ======================================================================= gravity anomaly
+def _anomaly_key(cfg: Mapping, srcs) -> str:
+    from lunarmc.gravity.anomaly import COEFFICIENT_SOURCE, MASS_SOURCE, POSITION_SOURCE
+
+    t = (cfg.get("forces") or {}).get("truth") or {}
+    g = cfg.get("gravity") or {}
+    spec = {s.name: [list(s.dims), s.params if s.kind == "field" else None] for s in srcs
+            if s.name in (MASS_SOURCE, POSITION_SOURCE, COEFFICIENT_SOURCE)}
+    return json.dumps({"switches": [bool(t.get("mascons")), bool(t.get("gravity_uncertainty"))],
+                       "truth": g.get("truth"), "mascons": g.get("mascons"),
+                       "r_sphere": (cfg.get("constants") or {}).get("r_moon_sphere_m"),
+                       "paths": cfg.get("paths"), "sources": spec}, sort_keys=True, default=str)
 
 
-def _mascon_model(cfg: Mapping, srcs) -> _MasconModel:
-    from lunarmc.gravity.mascons import DEFAULT_BASINS, fit_mascons
-    from lunarmc.mc.dispersions import MASCON_BASINS
-    from lunarmc.models import load_gravity
+def _truth_anomaly(ent: _SetupEntry, cfg: Mapping, srcs):
+    """The (cached) :class:`lunarmc.gravity.anomaly.TruthAnomaly` of the scenario ``cfg``."""
+    from lunarmc.gravity.anomaly import truth_anomaly
 
-    names = list(MASCON_BASINS)
-    for s in srcs:
-        if s.name == "mascon_mass_scale" and s.dims:
-            names = [str(d) for d in s.dims]
-    table = {b[0].lower(): (b[1], b[2]) for b in DEFAULT_BASINS}
-    unknown = [n for n in names if n.lower() not in table]
-    if unknown:
-        raise ConfigError("montecarlo.descent.error_sources.mascon_mass_scale.dims",
-                          f"unknown mascon basin(s) {', '.join(unknown)} (known: {', '.join(sorted(table))})")
-    centres = [table[n.lower()] for n in names]
-    ft, _ = load_gravity(cfg, "truth")
-    fo, _ = load_gravity(cfg, "onboard")
-    r_sphere = float((cfg.get("constants") or {}).get("r_moon_sphere_m", 1737.4e3))
-    fit = fit_mascons(ft, fo, centres, depth_m=(50e3, 100e3, 150e3), names=tuple(names), altitude_m=30e3,
-                      grid_step_deg=2.0, r_sphere_m=r_sphere)
-    r = np.array(fit.mascons.r_pa_m, dtype=np.float64)
-    u = r / np.linalg.norm(r, axis=1, keepdims=True)
-    east = np.cross(np.array([0.0, 0.0, 1.0]), u)
-    east /= np.linalg.norm(east, axis=1, keepdims=True)
-    north = np.cross(u, east)
-    enu = np.stack([east, north, u], axis=1)
-    desc = fit.describe()
-    desc["use"] = "truth field + (dispersed - nominal) point mascons per run"
-    return _MasconModel(tuple(names), r, np.array(fit.mascons.gm_m3ps2, dtype=np.float64), enu, desc)
-
-
-def _mascon_rows(mm: _MasconModel, scale, offset_enu) -> np.ndarray:
-    """(2K, 4) rows [x, y, z, gm]: the dispersed set and the nominal set with negated GMs."""
-    k = len(mm.names)
-    r = mm.r_pa_m + np.einsum("ki,kij->kj", offset_enu, mm.enu)
-    gm = mm.gm_m3ps2 * (1.0 + scale)
-    out = np.empty((2 * k, 4))
-    out[:k, :3] = r
-    out[:k, 3] = gm
-    out[k:, :3] = mm.r_pa_m
-    out[k:, 3] = -mm.gm_m3ps2
-    return np.ascontiguousarray(out)
+    key = _anomaly_key(cfg, srcs)
+    an = ent.anomalies.get(key)
+    if an is None:
+        t = (cfg.get("forces") or {}).get("truth") or {}
+        fld = None
+        if (t.get("mascons") or t.get("gravity_uncertainty")) and \
+                (ent.cfg.get("gravity") or {}).get("truth") == (cfg.get("gravity") or {}).get("truth"):
+            fld = ent.setup.truth.gravity_field  # the configured truth field, already read
+        an = truth_anomaly(cfg, srcs, "descent", field=fld)
+        ent.anomalies[key] = an
+    return an
 
 
 # =============================================================================== context
@@ -381,8 +362,8 @@ class DescentContext:
         The scenario's error sources (runs may bring their own, e.g. one-at-a-time cases).
     inject_zero_thrust_run : int or None
         ``descent.inject_zero_thrust_run``.
-    mascons_on : bool
-        ``forces.truth.mascons`` of the scenario config.
+    anomaly : lunarmc.gravity.anomaly.TruthAnomaly
+        The per-run gravity anomaly of the truth (mascon dispersion, coefficient uncertainty).
     filter_fn : callable or None
         ``simulate_filtered`` of :mod:`lunarmc.navigation.descent` (filter scenarios).
     filter_error : str
@@ -396,7 +377,7 @@ class DescentContext:
     setup: Any
     sources: list
     inject_zero_thrust_run: int | None
-    mascons_on: bool
+    anomaly: Any
     filter_fn: Any
     filter_error: str
     prepare_s: float
@@ -407,15 +388,29 @@ class DescentContext:
     thr0: np.ndarray = field(repr=False, default=None)
     safety: dict = field(default_factory=dict)
     default_switches: dict = field(default_factory=dict)
+    works: dict = field(repr=False, default_factory=dict)  # work-buffer size -> buffer (anomaly runs)
+
+    @property
+    def mascons_on(self) -> bool:
+        """True when the runs disperse the basin mascons."""
+        return self.anomaly is not None and self.anomaly.mascons is not None
 
     @property
     def models(self) -> dict:
         """Descriptions of the setup's models and of every truth variant built so far."""
         out = dict(self.setup.models)
         out["truth_variants"] = {k: v[2] for k, v in self.entry.truth.items()}
-        if self.entry.mascons is not None:
-            out["mascons"] = self.entry.mascons.description
+        if self.anomaly is not None and self.anomaly.description:
+            out["gravity_anomaly"] = self.anomaly.description
         return out
+
+    def work_for(self, fa) -> np.ndarray:
+        """A (shared) work buffer for force arrays ``fa``."""
+        n = int(fa.flags[cf.F_WORK_SIZE])
+        w = self.works.get(n)
+        if w is None:
+            w = self.works[n] = np.empty(n)
+        return w
 
 
 def _filter_function():
@@ -465,8 +460,8 @@ def prepare_context(cfg: Mapping, navigation: str = "perfect", srcs=None, terrai
     Raises
     ------
     ConfigError
-        Unknown navigation mode, bad ``descent.inject_zero_thrust_run``, onboard mascons,
-        unknown mascon basins; and whatever :func:`~lunarmc.descent.simulate.build_setup`
+        Unknown navigation mode, bad ``descent.inject_zero_thrust_run``, onboard anomaly
+        switches, unknown mascon basins, bad ``gravity_coefficients`` parameters; and whatever :func:`~lunarmc.descent.simulate.build_setup`
         raises.
     """
     t_start = time.perf_counter()
@@ -478,9 +473,7 @@ def prepare_context(cfg: Mapping, navigation: str = "perfect", srcs=None, terrai
         raise ConfigError(f"descent.{INJECT_KEY}", f"expected a run id (integer >= 0) or null, got {inject!r}")
     ent = _entry(cfg, terrain, srcs)
     setup = ent.setup
-    mascons_on = bool(((cfg.get("forces") or {}).get("truth") or {}).get("mascons"))
-    if mascons_on and ent.mascons is None:
-        ent.mascons = _mascon_model(cfg, srcs)
+    anomaly = _truth_anomaly(ent, cfg, srcs)
     fn, err = (None, "")
     if navigation == "filter":
         fn, err = _filter_function()
@@ -502,7 +495,7 @@ def prepare_context(cfg: Mapping, navigation: str = "perfect", srcs=None, terrai
     default = {s.name: bool(s.enabled) for s in srcs if s.kind == "mismatch"}
     ctx = DescentContext(cfg=dict(cfg), navigation=navigation, setup=setup, sources=srcs,
                          inject_zero_thrust_run=None if inject is None else int(inject),
-                         mascons_on=mascons_on, filter_fn=fn, filter_error=err, prepare_s=0.0, entry=ent,
+                         anomaly=anomaly, filter_fn=fn, filter_error=err, prepare_s=0.0, entry=ent,
                          rec=np.zeros((n_rec, kd.N_REC)), gs0=gs0, nav0=np.zeros((1, 7)), thr0=np.zeros(1),
                          safety=safety, default_switches=default)
     # the setup's own truth is the default switch combination
@@ -536,6 +529,7 @@ def _truth_model(ctx: DescentContext, srcs, active: Mapping[str, bool]):
         return hit[0], hit[1]
     c = apply_mismatches(ctx.cfg, srcs, active)
     c["forces"]["truth"]["mascons"] = False
+    c["forces"]["truth"]["gravity_uncertainty"] = False
     for section in ("gravity", "forces"):
         if c[section]["onboard"] != ent.cfg[section]["onboard"]:
             raise ConfigError(f"{section}.onboard", "a model-mismatch switch changes the onboard model; the descent "
@@ -642,7 +636,7 @@ class _RunSpec:
     injected: bool
 
 
-def _run_spec(ctx: DescentContext, run_id: int, inputs: Mapping, srcs) -> _RunSpec:
+def _run_spec(ctx: DescentContext, run_id: int, inputs: Mapping, srcs, run_ss=None) -> _RunSpec:
     from lunarmc.descent.engine import EngineErrors, pack_truth_engine
     from lunarmc.mc.samplers import inputs_by_source
 
@@ -653,15 +647,10 @@ def _run_spec(ctx: DescentContext, run_id: int, inputs: Mapping, srcs) -> _RunSp
         if s.kind == "mismatch":
             active[s.name] = bool(vals.get(s.name, s.enabled))
     fa, work = _truth_model(ctx, srcs, active)
-    if ctx.mascons_on:
-        mm = ctx.entry.mascons
-        k = len(mm.names)
-        scale = _vec(vals, "mascon_mass_scale", k)
-        pos = _mascon_offsets(vals, srcs, mm)
-        if np.any(scale != 0.0) or np.any(pos != 0.0):
-            flags = fa.flags.copy()
-            flags[cf.F_MASCONS] = 1
-            fa = fa._replace(flags=flags, mascons=_mascon_rows(mm, scale, pos))
+    if ctx.anomaly is not None:
+        fa_run = ctx.anomaly.apply(fa, vals, run_ss, srcs)
+        if fa_run is not fa:
+            fa, work = fa_run, ctx.work_for(fa_run)
     t0, x0 = dispersed_start(ctx, _vec(vals, "initial_position_rtn", 3), _vec(vals, "initial_velocity_rtn", 3),
                              _scalar(vals, "ignition_time"), _scalar(vals, "initial_mass"), fa, work)
     v = setup.vehicle
@@ -681,23 +670,6 @@ def _run_spec(ctx: DescentContext, run_id: int, inputs: Mapping, srcs) -> _RunSp
         for i in (kd.G_H3, kd.G_H4, kd.G_H5):
             gp[i] += dem
     return _RunSpec(t0, x0, ee, tp, gp, fa, work, dem, vals, injected)
-
-
-def _mascon_offsets(vals: Mapping, srcs, mm: _MasconModel) -> np.ndarray:
-    out = np.zeros((len(mm.names), 3))
-    src = next((s for s in srcs if s.name == "mascon_position"), None)
-    if src is None or "mascon_position" not in vals:
-        return out
-    a = np.asarray(vals["mascon_position"], dtype=np.float64).reshape(-1)
-    idx = {n.lower(): i for i, n in enumerate(mm.names)}
-    axes = {"e": 0, "n": 1, "u": 2}
-    for j, d in enumerate(src.dims):
-        m = re.match(r"^(.*)_([enu])_m$", d)
-        if m is None or m.group(1).lower() not in idx:
-            raise ConfigError("montecarlo.descent.error_sources.mascon_position.dims",
-                              f"component {d!r} must be '<basin>_<e|n|u>_m' with a basin of mascon_mass_scale")
-        out[idx[m.group(1).lower()], axes[m.group(2)]] = a[j]
-    return out
 
 
 def _sensor_errors(vals: Mapping, srcs, dem_err_m: float) -> dict:
@@ -1055,7 +1027,7 @@ def run_one(context: DescentContext, run_id: int, inputs: Mapping, run_ss: np.ra
     if ctx.navigation == "filter" and ctx.filter_fn is None:
         return {"status": "failed", "reason": ctx.filter_error or _NO_FILTER, "metrics": _nan_metrics(),
                 "series": None, "events": []}
-    spec = _run_spec(ctx, run_id, inputs, srcs)
+    spec = _run_spec(ctx, run_id, inputs, srcs, run_ss)
     nav = None
     if ctx.navigation == "filter":
         res, nav = _fly_filter(ctx, spec, run_ss, srcs, observer)

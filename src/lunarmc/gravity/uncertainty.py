@@ -152,15 +152,9 @@ class CoefficientUncertainty:
     def nmax(self) -> int:
         return int(self.sigma_C.shape[0] - 1)
 
-    @classmethod
-    def from_params(cls, params: Mapping | None, field, path: str = "gravity_coefficients.params"):
-        """Validate the source's ``params`` and build the sigmas for ``field`` (the truth).
-
-        ``model``: ``auto`` (the file's sigmas when it has them, else Kaula), ``kaula`` or
-        ``sigmas`` (an error when the file has none). ``kaula_k`` (> 0), ``kaula_scale``
-        (>= 0), ``taper_degree`` (> 0), ``taper_power`` (>= 0), ``degree_min`` (>= 2; Kaula
-        only, file sigmas start at 2), ``degree_max`` (>= degree_min), ``sigma_scale`` (>= 0).
-        The perturbed degrees are cut to the field's degree (the note says so).
+    @staticmethod
+    def validate_params(params: Mapping | None, path: str = "gravity_coefficients.params") -> dict:
+        """The parameters with the defaults filled in, validated (no field needed).
 
         Raises
         ------
@@ -186,6 +180,24 @@ class CoefficientUncertainty:
                 raise ConfigError(f"{path}.{key}", f"expected an integer >= 2, got {v!r}")
         if p["degree_max"] < p["degree_min"]:
             raise ConfigError(f"{path}.degree_max", f"must be >= degree_min ({p['degree_min']}), got {p['degree_max']}")
+        return p
+
+    @classmethod
+    def from_params(cls, params: Mapping | None, field, path: str = "gravity_coefficients.params"):
+        """Validate the source's ``params`` and build the sigmas for ``field`` (the truth).
+
+        ``model``: ``auto`` (the file's sigmas when it has them, else Kaula), ``kaula`` or
+        ``sigmas`` (an error when the file has none). ``kaula_k`` (> 0), ``kaula_scale``
+        (>= 0), ``taper_degree`` (> 0), ``taper_power`` (>= 0), ``degree_min`` (>= 2; Kaula
+        only, file sigmas start at 2), ``degree_max`` (>= degree_min), ``sigma_scale`` (>= 0).
+        The perturbed degrees are cut to the field's degree (the note says so).
+
+        Raises
+        ------
+        ConfigError
+            Naming ``<path>.<key>`` and what was expected.
+        """
+        p = cls.validate_params(params, path)
         model = p["model"]
         has = bool(getattr(field, "has_sigmas", False))
         if model == "sigmas" and not has:

@@ -44,8 +44,13 @@ Interface of :mod:`lunarmc.mc.runner` (``METRICS``, ``STATISTICS``, ``sources``,
 Models: the truth model is ``gravity.truth`` / ``forces.truth`` after the model-mismatch
 switches of the run (:func:`lunarmc.mc.dispersions.apply_mismatches`), propagated once per
 run by DOP853 (``rtol 1e-11``); the onboard model (OD prediction and re-planning) is
-``gravity.onboard`` / ``forces.onboard`` (default degree 8 with the Earth). The point-mascon
-dispersions are not supported (``forces.truth.mascons`` must be off).
+``gravity.onboard`` / ``forces.onboard`` (default degree 8 with the Earth). With
+``forces.truth.mascons`` / ``gravity_uncertainty`` each run's truth adds its gravity anomaly
+(:mod:`lunarmc.gravity.anomaly`: the dispersion of the basin point mascons fitted to the truth
+field, and a perturbation of its coefficients drawn from the ``gravity_coefficients``
+source's stream) as a separate term of the truth force arrays; the ground (OD, re-planning)
+keeps the onboard model and the process-noise PSD of the nominal truth. A run with zero
+mascon draws and the coefficient source off flies the nominal truth arrays (bit for bit).
 
 Finite burns (``rendezvous.finite.monte_carlo``, default true): the truth flies maneuver k
 as the plan's finite-burn timeline (:class:`lunarmc.rendezvous.finite.FiniteBurnModel`:
@@ -131,6 +136,7 @@ __all__ = [
     "nominal_plan",
     "insertion_state",
     "replan",
+    "run_truth",
     "RendezvousContext",
     "NominalPlan",
     "ReplanFailed",
@@ -359,6 +365,7 @@ class RendezvousContext:
     aim_pass: dict | None = None
     truth_cache: dict = field(default_factory=dict)
     prepare_s: float = 0.0
+    anomaly: object = None  # lunarmc.gravity.anomaly.TruthAnomaly (per-run truth gravity anomaly)
 
     @property
     def scenario(self):
@@ -427,10 +434,10 @@ def prepare_context(cfg: Mapping, navigation: str = "perfect", srcs=None, u_deg=
     t_start = time.perf_counter()
     if navigation not in ("perfect", "filter"):
         raise ConfigError("montecarlo.scenarios.navigation", f"expected 'perfect' or 'filter', got {navigation!r}")
+    from lunarmc.gravity.anomaly import truth_anomaly
+
     srcs = list(sources(cfg) if srcs is None else srcs)
-    if (cfg.get("forces", {}).get("truth", {}) or {}).get("mascons"):
-        raise ConfigError("forces.truth.mascons", "point mascons are not supported by the rendezvous Monte Carlo "
-                                                  "adapter; switch them off")
+    anomaly = truth_anomaly(cfg, srcs, "rendezvous")
     base = apply_mismatches(cfg, srcs)  # onboard values of the mismatches applied
     nom = nominal_plan(base, u_deg)
     sc = nom.scenario
@@ -458,7 +465,7 @@ def prepare_context(cfg: Mapping, navigation: str = "perfect", srcs=None, u_deg=
         grid=grid, st_r_e=np.ascontiguousarray(grid.st_r_mci_m.transpose(1, 0, 2)),
         st_v_e=np.ascontiguousarray(grid.st_v_mci_mps.transpose(1, 0, 2)), tracking=tr, od=od,
         orbiter_r=orb_r, orbiter_v=orb_v, series_every=every, insertion_jac=_insertion_jacobian(sc),
-        windows=dict(r["windows"]))
+        windows=dict(r["windows"]), anomaly=anomaly)
     ctx.aim_pass, ctx.aim_time_window_s = _aim_time_window(ctx)
     ctx.prepare_s = time.perf_counter() - t_start
     return ctx
@@ -543,6 +550,17 @@ def _truth_model(ctx: RendezvousContext, srcs, inp: Mapping):
     out = (fa, np.maximum(np.array(q), od.process_noise_floor_m2ps3), built.description)
     ctx.truth_cache[key] = out
     return out
+
+
+def run_truth(ctx: RendezvousContext, srcs, inputs: Mapping, run_ss: np.random.SeedSequence | None):
+    """(force arrays, per-arc SNC PSD, description) of one run's truth: the truth model of its
+    mismatch switches (:func:`_truth_model`) plus its gravity anomaly (``ctx.anomaly``: mascon
+    draws of ``inputs``, coefficient draw from ``run_ss``); the SNC PSD of the ground's filter
+    is the nominal truth's (the ground does not know the run's anomaly)."""
+    fa, q, desc = _truth_model(ctx, srcs, inputs)
+    if ctx.anomaly is not None:
+        fa = ctx.anomaly.apply(fa, _inputs(inputs, srcs), run_ss, srcs)
+    return fa, q, desc
 
 
 # =======================================================================================
@@ -1089,7 +1107,7 @@ def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
     x0 = insertion_state(nom.scenario, *ins)
     mass0_nom = float(ctx.vehicle["mass_kg"])
     mass = mass0_nom + (float(val["ascender_mass"]) if "ascender_mass" in val else 0.0)
-    fa_t, q_arcs, _desc = _truth_model(ctx, srcs, inputs)
+    fa_t, q_arcs, _desc = run_truth(ctx, srcs, inputs, run_ss)
     scale = [comp("maneuver_magnitude_scale", k) for k in range(4)]
     bias = [comp("maneuver_magnitude_bias", k) for k in range(4)]
     point = [np.array([comp("maneuver_pointing", 3 * k + a) for a in range(3)]) for k in range(4)]
