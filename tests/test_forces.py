@@ -14,7 +14,7 @@ from lunarmc import constants as K
 from lunarmc.core import forces as cf
 from lunarmc.errors import InputError
 from lunarmc.forces import (ForceModelConfig, accel_mci, accel_mci_numpy, force_model_describe,
-                            make_work, needs_ephemeris, pack_force_model)
+                            make_work, needs_ephemeris, pack_force_model, with_anomaly)
 
 T0 = 440294467.1834419  # 2013-12-14T12:00:00 UTC, TDB s past J2000
 NONE = dict(earth=False, sun=False, jupiter=False, srp=False, earth_shadow=False)
@@ -230,3 +230,83 @@ def test_srp_uses_mass_and_sun_distance(table, field):
     assert abs(np.linalg.norm(a2) / (expected / 2) - 1) < 1e-7
     assert math.isclose(float(a1 @ sun) / (np.linalg.norm(a1) * np.linalg.norm(sun)), -1.0,
                         abs_tol=1e-7)
+
+
+# ---------------------------------------------------------------------------- per-run anomaly
+def _anomaly_coefficients(n, seed=3, size=1e-6):
+    rng = np.random.default_rng(seed)
+    dC = np.tril(size * rng.standard_normal((n + 1, n + 1)))
+    dS = np.tril(size * rng.standard_normal((n + 1, n + 1)))
+    dS[:, 0] = 0.0
+    return dC, dS
+
+
+def test_anomaly_term_vs_numpy_and_folded_field(table, field, mascons):
+    """The anomaly term (point masses + dC, dS) of with_anomaly: (a) degree <= 2 anomaly and
+    mascons against the independent numpy closed form (1e-9 of the term + 2e-15 m/s^2, as
+    the other terms); (b) a degree-8 anomaly equals the field with the anomaly folded into its
+    coefficients (C + dC): same kernel, other composition; 1e-13 of the 1.3 m/s^2 total;
+    (c) without anomaly the packed model is unchanged bit for bit, and the nominal
+    arrays are shared, not copied."""
+    base = ForceModelConfig(rotation="de421", **NONE)
+    fa0 = pack_force_model(base, gravity_field=field, ephemeris_table=table, nmax=2)
+    dC, dS = _anomaly_coefficients(2)
+    fa = with_anomaly(fa0, mascons, dC, dS)
+    assert fa.C is fa0.C and fa.flags[cf.F_ANOM_NMAX] == 2 and fa.flags[cf.F_MASCONS] == 1
+    for t, r, v in _states(20):
+        term_nb = accel_mci(t, r, v, fa) - accel_mci(t, r, v, fa0)
+        term_np = accel_mci_numpy(t, r, v, fa) - accel_mci_numpy(t, r, v, fa0)
+        assert np.linalg.norm(term_nb - term_np) < 1e-9 * np.linalg.norm(term_np) + 2e-15
+        assert np.linalg.norm(term_np) > 1e-7
+    # (b) folded into the coefficients, degree 8
+    fa8 = pack_force_model(base, gravity_field=field, ephemeris_table=table, nmax=8)
+    dC8, dS8 = _anomaly_coefficients(8, seed=4)
+    folded = dataclasses.replace(field, C=field.C + dC8, S=field.S + dS8)
+    fb = pack_force_model(base, gravity_field=folded, ephemeris_table=table, nmax=8)
+    fan = with_anomaly(fa8, None, dC8, dS8)
+    for t, r, v in _states(20, seed=8):
+        a = accel_mci(t, r, v, fan)
+        assert np.linalg.norm(a - accel_mci(t, r, v, fb)) < 1e-13 * np.linalg.norm(a)
+    # (c) no anomaly: identical to the nominal model
+    f_none = with_anomaly(fa8)
+    assert f_none.flags[cf.F_ANOM_NMAX] == -1 and f_none.flags[cf.F_MASCONS] == 0
+    for t, r, v in _states(5, seed=9):
+        assert np.array_equal(accel_mci(t, r, v, f_none), accel_mci(t, r, v, fa8))
+    # an anomaly above the nominal degree enlarges the recursion table and the work buffer
+    dC20, dS20 = _anomaly_coefficients(20)
+    f20 = with_anomaly(fa8, None, dC20, dS20)
+    assert int(f20.sh_coef[0]) >= 23 and int(f20.flags[cf.F_WORK_SIZE]) > int(fa8.flags[cf.F_WORK_SIZE])
+    d = force_model_describe(f20)
+    assert d["anomaly_degree"] == 20 and force_model_describe(fa8)["anomaly_degree"] is None
+
+
+def test_anomaly_gradient_vs_finite_differences(table, field, mascons):
+    """accel_mci_grad holds the anomaly's gradient (mascons + a degree-20 dC, dS): against
+    central differences of accel_mci, h = 1 m, 1e-7 of the largest entry (as the full model)."""
+    cfg = ForceModelConfig(relativity=True, tide=True, drag=True)
+    fa0 = pack_force_model(cfg, gravity_field=field, ephemeris_table=table, nmax=8)
+    dC, dS = _anomaly_coefficients(20, size=1e-5)
+    fa = with_anomaly(fa0, mascons, dC, dS)
+    work = make_work(fa)
+    for t, r, v in _states(6, seed=6):
+        g = cf.accel_mci_grad(t, *r, *v, 1000.0, fa, work)
+        assert np.linalg.norm(np.array(g[:3]) - accel_mci(t, r, v, fa)) < 1e-14 * np.linalg.norm(g[:3])
+        xx, xy, xz, yy, yz, zz = g[3:]
+        G = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+        J = _grad_fd(fa, t, r, v)
+        assert np.max(np.abs(G - J)) < 1e-7 * np.max(np.abs(G))
+        # the anomaly's part of the gradient is seen (not below the tolerance)
+        g0 = cf.accel_mci_grad(t, *r, *v, 1000.0, fa0, make_work(fa0))
+        assert np.max(np.abs(np.array(g[3:]) - np.array(g0[3:]))) > 1e-4 * np.max(np.abs(G))
+
+
+def test_with_anomaly_errors(table, field):
+    fa0 = pack_force_model(ForceModelConfig(**NONE, rotation="none"), gravity_field=field, nmax=2)
+    with pytest.raises(InputError, match="both dC and dS"):
+        with_anomaly(fa0, None, np.zeros((3, 3)), None)
+    with pytest.raises(InputError, match="square"):
+        with_anomaly(fa0, None, np.zeros((3, 2)), np.zeros((3, 2)))
+    with pytest.raises(InputError, match="finite"):
+        with_anomaly(fa0, None, np.full((3, 3), np.nan), np.zeros((3, 3)))
+    with pytest.raises(InputError, match="mascons"):
+        with_anomaly(fa0, np.zeros((2, 3)))

@@ -38,8 +38,9 @@ __all__ = [
 
 _ROTATIONS = {"uniform": cf.ROT_UNIFORM, "de421": cf.ROT_DE421, "none": cf.ROT_NONE}
 _ROT_NAMES = {v: k for k, v in _ROTATIONS.items()}
-_SWITCHES = ("earth", "sun", "jupiter", "srp", "earth_shadow", "relativity", "tide", "drag",
-             "mascons")
+_SWITCHES = ("earth", "sun", "jupiter", "srp", "earth_shadow", "relativity", "tide", "drag")
+#: Study-config switches of the Monte Carlo truth's per-run anomaly (not packed by from_switches).
+_ANOMALY_SWITCHES = ("mascons", "gravity_uncertainty")
 
 
 @dataclass(frozen=True)
@@ -145,8 +146,12 @@ class ForceModelConfig:
         Parameters
         ----------
         switches : mapping, optional
-            Keys among earth, sun, jupiter, srp, earth_shadow, relativity, tide, drag,
-            mascons (bool) and rotation ('de421' | 'uniform' | 'none').
+            Keys among earth, sun, jupiter, srp, earth_shadow, relativity, tide, drag
+            (bool) and rotation ('de421' | 'uniform' | 'none'). The study config's
+            ``mascons`` and ``gravity_uncertainty`` switches are accepted and ignored: they
+            say that each Monte Carlo run adds a zero-mean anomaly to the truth
+            (:mod:`lunarmc.gravity.anomaly`), not what the nominal model packs; explicit
+            point mascons are packed with the ``mascons=True`` override and rows.
         spacecraft : mapping, optional
             ``area_m2``, ``cr``, ``cd`` are taken; ``mass_kg`` is ignored (the mass is
             part of the state).
@@ -160,13 +165,15 @@ class ForceModelConfig:
         """
         kw: dict[str, Any] = {}
         for key, val in dict(switches or {}).items():
+            if key in _ANOMALY_SWITCHES:
+                continue
             if key in _SWITCHES:
                 kw[key] = bool(val)
             elif key == "rotation":
                 kw[key] = str(val)
             else:
                 raise InputError(f"force switches: unknown key {key!r}; expected "
-                                 f"{list(_SWITCHES) + ['rotation']}")
+                                 f"{list(_SWITCHES) + list(_ANOMALY_SWITCHES) + ['rotation']}")
         for key, val in dict(spacecraft or {}).items():
             if key in ("area_m2", "cr", "cd"):
                 kw[key] = float(val)

@@ -68,7 +68,8 @@ def load_gravity(cfg: Mapping, which: str = "truth"):
 
 
 #: Switches of ``forces.<which>`` that describe the Monte Carlo truth's per-run gravity anomaly
-#: (mascon dispersion, coefficient uncertainty), not the packed nominal model.
+#: (mascon dispersion, coefficient uncertainty), not the packed nominal model (ignored by
+#: :meth:`lunarmc.forces.ForceModelConfig.from_switches`).
 ANOMALY_SWITCHES = ("mascons", "gravity_uncertainty")
 
 
@@ -87,9 +88,8 @@ def force_config(cfg: Mapping, which: str = "truth", spacecraft: Mapping | None 
     k = cfg["constants"]
     sc = dict(cfg.get("spacecraft", {})) if spacecraft is None else dict(spacecraft)
     sc.pop("mass_kg", None)
-    switches = {key: val for key, val in dict(cfg["forces"][which]).items() if key not in ANOMALY_SWITCHES}
     return ForceModelConfig.from_switches(
-        switches,
+        cfg["forces"][which],
         spacecraft=sc,
         srp_1au_npm2=k["srp_1au_npm2"],
         gm_earth_m3ps2=k["gm_earth_m3ps2"],
