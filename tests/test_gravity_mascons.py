@@ -6,6 +6,7 @@ a known synthetic mascon set; and the real LP165P residual (degree 60 minus degr
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -121,3 +122,205 @@ def test_fit_on_lp165p_imbrium_serenitatis():
     assert fit.n_points == 20 * 52
     d = fit.describe()
     assert d["mascons"]["count"] == 2 and "LP165P" in d["mascons"]["source"]
+
+
+# =============================================================================
+# basin mascons as an uncertainty of the real field
+# =============================================================================
+from lunarmc.gravity.mascons import (BasinFit, MasconDispersion, basin_signal, basin_table,  # noqa: E402
+                                     cached_basin_fit, fit_basin_mascons, high_pass_unit_matrix,
+                                     latlon_to_pa, normalized_legendre, point_mass_coefficients)
+
+SIX = ["imbrium", "serenitatis", "crisium", "nectaris", "humorum", "orientale"]
+
+
+def test_normalized_legendre_against_scipy():
+    """Pbar_nm against scipy's lpmv with the geodesy normalisation sqrt((2 - d_m0)(2n + 1)(n - m)!/(n + m)!)
+    and without the Condon-Shortley phase, degree 40 at five latitudes: 1e-12 relative to the
+    largest value of each degree (the recursions are stable; scipy's lpmv loses digits near the poles)."""
+    from math import factorial
+
+    from scipy.special import lpmv
+
+    for x in (-0.93, -0.4, 0.0, 0.37, 0.81):
+        P = normalized_legendre(40, x)
+        for n in range(41):
+            ref = np.array([(-1) ** m * lpmv(m, n, x) * math.sqrt((2 - (m == 0)) * (2 * n + 1) * factorial(n - m)
+                                                                    / factorial(n + m)) for m in range(n + 1)])
+            assert np.max(np.abs(P[n, : n + 1] - ref)) <= 1e-12 * max(1.0, np.max(np.abs(ref)))
+
+
+def test_point_mass_coefficients_converge_to_newton():
+    """The exterior expansion of a point mass (100 km deep) evaluated by the SH kernel converges
+    geometrically to Newton's law at 30 km altitude: the error falls by the ratio
+    (r_k / r)^50 ~ 0.02 per 50 degrees, 4e-3 at degree 100 and < 1e-8 at degree 300."""
+    from lunarmc.gravity.io import GravityField
+
+    rk = latlon_to_pa(30.0, -15.0, 1737.4e3 - 100e3)
+    pts = latlon_to_pa(np.array([30.0, 33.0, 10.0]), np.array([-15.0, -10.0, 40.0]), np.full(3, 1737.4e3 + 30e3))
+    d = pts - rk
+    direct = -2.0e9 * d / np.linalg.norm(d, axis=1)[:, None] ** 3
+    errs = []
+    for n in (100, 200, 300):
+        C, S = point_mass_coefficients(rk, 2.0e9, 4.9e12, 1738e3, n)
+        f = GravityField("pm", 4.9e12, 1738e3, C, S, n, "test")
+        errs.append(np.max(np.abs(f.accel(pts) - direct)) / np.max(np.abs(direct)))
+    assert errs[0] < 1e-2 and errs[1] < 1e-5 and errs[2] < 1e-8
+    assert errs[0] > errs[1] > errs[2]
+
+
+def test_basin_fit_recovers_synthetic_mascons():
+    """A field made of three known point masses (to degree 150: truncation ~(1.64/1.77)^150 ~ 1e-5
+    at 30 km) is fitted at base degree 8 from centres 1-3 deg away and depth 100 km: GMs
+    recovered to 1 %, depths to 2 km, positions to 0.05 deg (the truncation and the nearby
+    masses limit it), and the signal is reduced by > 99 %."""
+    from lunarmc.gravity.io import GravityField
+
+    truth = [("a", 30.0, -10.0, 180e3, 1.0e9), ("b", -20.0, 40.0, 120e3, 3.0e8), ("c", 10.0, 100.0, 250e3, 2.0e9)]
+    r = latlon_to_pa([t[1] for t in truth], [t[2] for t in truth], [1737.4e3 - t[3] for t in truth])
+    gm0 = 4.9028e12
+    C, S = point_mass_coefficients(r, [t[4] for t in truth], gm0, 1738e3, 150)
+    C[0, 0] += 1.0
+    f = GravityField("synthetic", gm0, 1738e3, C, S, 150, "test")
+    starts = [("a", 31.5, -12.0), ("b", -21.0, 41.5), ("c", 12.0, 98.0)]
+    fit = fit_basin_mascons(f, starts, base_degree=8, cap_radius_deg=12.0, grid_step_deg=1.5)
+    for (name, lat, lon, depth, gm), b in zip(truth, fit.basins):
+        assert b["name"] == name
+        assert b["gm_m3ps2"] == pytest.approx(gm, rel=1e-2)
+        assert b["depth_m"] == pytest.approx(depth, abs=2e3)
+        assert b["lat_deg"] == pytest.approx(lat, abs=0.05) and b["lon_deg"] == pytest.approx(lon, abs=0.05)
+    assert fit.summary["reduction"] > 0.99 and fit.summary["check_reduction"] > 0.99
+
+
+@pytest.fixture(scope="module")
+def lp165p():
+    path = DATA / "LP165P.cof"
+    if not path.is_file():
+        pytest.skip(f"{path} not available")
+    return read_gmat_cof(path, nmax=50)
+
+
+@pytest.fixture(scope="module")
+def lp_fit(lp165p):
+    return fit_basin_mascons(lp165p, basin_table(SIX))
+
+
+def test_basin_fit_on_lp165p_against_held_out_and_grail(lp_fit, lp165p):
+    """The six default basins fitted to LP165P (degree 50) above degree 8 at 30 km on 10 deg caps.
+
+    Data the fit did not see: (a) the held-out grid (shifted by half a step, at 60 km): the
+    mascons explain > 55 % of the basin signal's RMS there (measured 64 %); (b) the basin
+    signal of an independent field, GRAIL GL0660B (degree 50), at the fit points: > 55 %
+    (measured 60 %; LP165P and GRAIL agree over these nearside / limb basins). On the fit grid
+    the RMS falls by > 55 % overall (measured 60 %) and by > 65 % over Imbrium and Serenitatis
+    (74 %, 76 %); Orientale's ring structure is beyond one point (> 20 %, measured 32 %). GMs
+    positive, no parameter at its bound, every point inside its cap."""
+    s = lp_fit.summary
+    assert s["reduction"] > 0.55 and s["check_reduction"] > 0.55
+    by = {b["name"]: b for b in lp_fit.basins}
+    for name in ("imbrium", "serenitatis"):
+        b = by[name]
+        assert 1.0 - b["rms_residual_mps2"] / b["rms_signal_mps2"] > 0.65
+    assert 1.0 - by["orientale"]["rms_residual_mps2"] / by["orientale"]["rms_signal_mps2"] > 0.20
+    for b in lp_fit.basins:
+        assert b["gm_m3ps2"] > 0.0 and not b["at_bound"]
+        assert 10e3 < b["depth_m"] < 600e3
+    gl_path = DATA / "GL0660B_80x80_noheader.grv"
+    if not gl_path.is_file():
+        pytest.skip(f"{gl_path} not available")
+    from lunarmc.gravity import read_gravity_field
+    from lunarmc.gravity.mascons import basin_cap_points
+
+    gl = read_gravity_field(gl_path, gm_m3ps2=4.90280030555540e12, r_ref_m=1738.0e3, nmax=50)
+    pts, _ = basin_cap_points([(b["centre_lat_deg"], b["centre_lon_deg"]) for b in lp_fit.basins], 30e3, 10.0, 1.0)
+    sig = basin_signal(gl, pts, 8)
+    model = (high_pass_unit_matrix(pts, lp_fit.mascons.r_pa_m, 8, lp165p.r_ref_m) @ lp_fit.mascons.gm_m3ps2)
+    res = sig - model.reshape(-1, 3)
+    rms = lambda v: float(np.sqrt(np.mean(np.sum(v * v, axis=1))))  # noqa: E731
+    assert 1.0 - rms(res) / rms(sig) > 0.55
+
+
+def _gauss_sphere(n_lat=40, n_lon=80):
+    x, w = np.polynomial.legendre.leggauss(n_lat)
+    lon = np.arange(n_lon) * 2 * np.pi / n_lon
+    lat = np.arcsin(x)
+    LAT, LON = np.meshgrid(lat, lon, indexing="ij")
+    W = np.repeat(w[:, None], n_lon, axis=1) * (2 * np.pi / n_lon)  # sum W = 4 pi
+    return LAT.ravel(), LON.ravel(), W.ravel()
+
+
+def test_dispersion_anomaly_has_no_long_wavelengths(lp_fit, lp165p):
+    """A run's mascon anomaly (dispersed minus nominal points, minus their degree <= 8 expansion)
+    leaves the Moon's GM, centre of mass and long wavelengths unchanged. Checked independently
+    of the expansion formula: the anomaly's potential (Newton for the points, the SH kernel for
+    the compensation) on a 3000 km sphere is projected on every degree n <= 8 by Gauss-Legendre
+    quadrature (exact for the band-limited part; the points' higher degrees alias at < 1e-12 at
+    this radius): each degree's power is < 1e-9 of the largest of the uncompensated difference
+    (whose degree 0 is Gauss's sum(dGM) / R, to 1e-10). Zero draws give no anomaly at all."""
+    from lunarmc.gravity.io import GravityField
+
+    md = MasconDispersion.from_fit(lp_fit)
+    rows, dC, dS = md.anomaly(np.zeros(6), np.zeros((6, 3)))
+    assert rows.shape == (0, 4) and dC is None and dS is None
+    rng = np.random.default_rng(2)
+    rows, dC, dS = md.anomaly(0.2 * rng.standard_normal(6), 20e3 * rng.standard_normal((6, 3)))
+    assert rows.shape == (12, 4) and dC.shape == (9, 9)
+    R = 3.0e6
+    lat, lon, W = _gauss_sphere()
+    pts = latlon_to_pa(np.degrees(lat), np.degrees(lon), np.full(lat.size, R))
+    u_pts = np.zeros(lat.size)
+    for row in rows:
+        u_pts += row[3] / np.linalg.norm(pts - row[:3], axis=1)
+    comp = GravityField("comp", lp165p.gm_m3ps2, lp165p.r_ref_m, dC, dS, 8, "test")
+    u_all = u_pts + comp.potential(pts)
+
+    def power(u, n):
+        P = np.array([normalized_legendre(n, np.sin(a))[n] for a in lat])  # (points, m)
+        tot = 0.0
+        for m in range(n + 1):
+            c = np.sum(W * u * P[:, m] * np.cos(m * lon)) / (4 * np.pi)
+            s = np.sum(W * u * P[:, m] * np.sin(m * lon)) / (4 * np.pi)
+            tot += c * c + (s * s if m else 0.0)
+        return tot
+
+    ref = max(power(u_pts, n) for n in range(9))
+    # the quadrature is right: the raw difference's mean potential is sum(dGM) / R (Gauss)
+    assert power(u_pts, 0) == pytest.approx((rows[:, 3].sum() / R) ** 2, rel=1e-10)
+    for n in range(9):
+        assert power(u_all, n) < 1e-9 * ref, n
+    # above the base degree the anomaly is the raw difference (the compensation has no degree 9)
+    assert power(u_all, 9) == pytest.approx(power(u_pts, 9), rel=1e-9)
+
+
+def test_basin_fit_cache_is_exact_and_keyed(tmp_path, monkeypatch, lp165p):
+    """cached_basin_fit: computed once, then from memory, then (memory cleared) from disk, each
+    bit-identical; another setting is another key (a new fit)."""
+    import lunarmc.gravity.mascons as gm
+
+    monkeypatch.setenv("LUNARMC_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(gm, "_FITS", {})
+    cfg = {"gravity": {"mascons": {"cap_radius_deg": 8.0}}, "constants": {"r_moon_sphere_m": 1737.4e3}}
+    f1, i1 = cached_basin_fit(cfg, lp165p, ["imbrium", "serenitatis"])
+    f2, i2 = cached_basin_fit(cfg, lp165p, ["imbrium", "serenitatis"])
+    gm._FITS.clear()
+    f3, i3 = cached_basin_fit(cfg, lp165p, ["imbrium", "serenitatis"])
+    assert (i1["cache"], i2["cache"], i3["cache"]) == ("computed", "memory", "disk")
+    for f in (f2, f3):
+        assert np.array_equal(f.mascons.r_pa_m, f1.mascons.r_pa_m)
+        assert np.array_equal(f.mascons.gm_m3ps2, f1.mascons.gm_m3ps2)
+    assert len(list(tmp_path.glob("mascon_fit_*.json"))) == 1
+    cfg2 = {"gravity": {"mascons": {"cap_radius_deg": 9.0}}, "constants": {"r_moon_sphere_m": 1737.4e3}}
+    f4, i4 = cached_basin_fit(cfg2, lp165p, ["imbrium", "serenitatis"])
+    assert i4["cache"] == "computed" and i4["key"] != i1["key"]
+    assert not np.array_equal(f4.mascons.gm_m3ps2, f1.mascons.gm_m3ps2)
+    # a corrupt cache entry is recomputed, not trusted
+    gm._FITS.clear()
+    path = next(tmp_path.glob(f"mascon_fit_{i1['key'][:24]}.json"))
+    path.write_text("{not json")
+    f5, i5 = cached_basin_fit(cfg, lp165p, ["imbrium", "serenitatis"])
+    assert i5["cache"] == "computed" and np.array_equal(f5.mascons.gm_m3ps2, f1.mascons.gm_m3ps2)
+    with pytest.raises(KeyError, match="atlantis"):
+        basin_table(["imbrium", "atlantis"])
+    with pytest.raises(Exception, match="no signal above"):
+        fit_basin_mascons(lp165p.truncated(8), basin_table(["imbrium"]))
+    assert isinstance(BasinFit.from_description(f1.describe()), BasinFit)
