@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 import subprocess
 import sys
 import types
@@ -28,6 +29,8 @@ from lunarmc.mc import runner
 from lunarmc.mc.dispersions import apply_mismatches
 from lunarmc.mc.samplers import sample_inputs
 from lunarmc.mc.seeding import seed_sequence_from_seed
+
+from anomaly_reference import high_pass_point_mass, linearised_mean_square, monte_carlo_mean_square
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -286,27 +289,6 @@ def test_safe_landing_false_on_a_hazard(base_cfg, terrain):
     assert m["touchdown_slope_deg"] == pytest.approx(ps.slope_deg, abs=1e-12)
 
 
-def _high_pass_point_mass(p, r_k, base_degree):
-    """Acceleration (m/s^2 per unit GM) at ``p`` of a point mass at ``r_k`` minus its degree
-    <= L part, computed independently of lunarmc's coefficients and SH kernel: the potential
-    ``sum_n<=L r_k^n / r^(n+1) P_n(cos psi)`` (addition theorem collapsed onto the angle
-    between the two points; numpy's Legendre series), differentiated by central differences
-    (h = 1 m: truncation ~1e-25, rounding ~1e-22 against gradients ~1e-13 m/s^2 per GM)."""
-    def u_low(x):
-        r = np.linalg.norm(x)
-        rk = np.linalg.norm(r_k)
-        mu = float(x @ r_k / (r * rk))
-        c = [(rk ** n / r ** (n + 1)) for n in range(base_degree + 1)]
-        return float(np.polynomial.legendre.legval(mu, c))
-    g = np.zeros(3)
-    for j in range(3):
-        e = np.zeros(3)
-        e[j] = 1.0
-        g[j] = (u_low(p + e) - u_low(p - e)) / 2.0
-    d = p - r_k
-    return -d / np.linalg.norm(d) ** 3 - g
-
-
 def test_mascon_dispersions(base_cfg, terrain):
     from lunarmc.core.forces import accel_mci
 
@@ -330,7 +312,7 @@ def test_mascon_dispersions(base_cfg, terrain):
     a_m = np.array(accel_mci(t, *p, 0.0, 0.0, 0.0, 2400.0, spec.fa, spec.work))
     a_0 = np.array(accel_mci(t, *p, 0.0, 0.0, 0.0, 2400.0, fa0, ctx.setup.work))
     gm = mm.fit.mascons.gm_m3ps2[0]
-    ref_pa = 0.2 * gm * _high_pass_point_mass(p_pa, mm.fit.mascons.r_pa_m[0], mm.fit.base_degree)
+    ref_pa = 0.2 * gm * high_pass_point_mass(p_pa, mm.fit.mascons.r_pa_m[0], mm.fit.base_degree)
     ref = ctx.setup.site.pa_to_mci(t, ref_pa)   # a rotation (both frames are Moon-centred)
     assert np.linalg.norm(a_m - a_0 - ref) < 1e-8 * np.linalg.norm(ref)
     # the high pass matters: the raw point mass (0.2 GM / d^2) differs by more than 10 %
@@ -351,6 +333,55 @@ def test_mascon_dispersions(base_cfg, terrain):
     b = mc.run_one(ctx0m, *_items(cfg0m, [0])[0])
     assert _same(a["metrics"], b["metrics"])
     assert res["metrics"]["fuel_kg"] != a["metrics"]["fuel_kg"]
+
+
+def test_anomaly_size_along_the_nominal_descent(base_cfg, terrain):
+    """The default study's per-run truth anomaly along the nominal descent (ignition to
+    touchdown, 60 epochs of the flown trajectory), and what the spec's 20 % / 20 km mascon
+    dispersion implies there.
+
+    Mascons: the mean square over 800 draws of the sampler (the run path: run_terms ->
+    with_anomaly -> anomaly_pa) against the independent linearised estimate
+    ``sum_k GM_k^2 [0.2^2 |u_k|^2 + (20 km)^2 (1 + 0.2^2) sum_axes |du_k/dr_k|^2]`` of
+    :func:`anomaly_reference.linearised_mean_square` (high-passed unit fields from the Legendre
+    series, not lunarmc's kernels): RMS over the trajectory within 6 % (sampling: the nearest
+    basin dominates, ~4 effective degrees of freedom, relative standard error ~1.3 % of the RMS
+    at 800 draws; the neglected (sigma_d / distance)^2 terms < 0.3 %). Coefficients: the analytic
+    degree-variance RMS at each point's radius (its agreement with draws through the kernel is
+    in tests/test_gravity_uncertainty.py). Measured (README, Monte Carlo section): mascon
+    anomaly RMS 76 mGal (linearised 75 mGal; 59 at ignition, 74 at touchdown), coefficient
+    anomaly 30 mGal; the test holds them within a factor 2, so a change of the fit or of the
+    dispersion that moves them is seen. For scale, printed only: the actual LP165P error along
+    the same path (LP165P - GRAIL GL0660B, both to degree 50), far smaller over this well-tracked
+    nearside site."""
+    ctx = _ctx(base_cfg, terrain)
+    an = ctx.anomaly
+    mm = an.mascons
+    assert mm is not None and an.coefficients is not None and an.coefficients.active
+    res = sim.simulate(ctx.setup)
+    rows = res.rows
+    idx = np.linspace(0, rows.shape[0] - 1, 60).astype(int)
+    t = rows[idx, 0]                       # core.descent R_T; R_X = 1..6: r, v (MCI)
+    r_pa, _ = ctx.setup.site.mci_to_pa_state(t, rows[idx, 1:4], rows[idx, 4:7])
+    ms_lin = linearised_mean_square(r_pa, mm.fit.mascons.r_pa_m, mm.fit.mascons.gm_m3ps2, mm.enu, mm.fit.base_degree)
+    ms_mc = monte_carlo_mean_square(an, ctx.setup.truth.force_arrays, r_pa, ctx.sources, 800, "descent/anomaly-test")
+    rms_lin, rms_mc = math.sqrt(ms_lin.mean()), math.sqrt(ms_mc.mean())
+    f = ctx.setup.truth.gravity_field
+    rn = np.linalg.norm(r_pa, axis=1)
+    rms_coef = math.sqrt(np.mean([an.coefficients.accel_rms_mps2(f.gm_m3ps2, f.r_ref_m, r) ** 2 for r in rn]))
+    h = rn - 1737.4e3
+    print(f"descent ({h.min() / 1e3:.1f}-{h.max() / 1e3:.1f} km): mascon anomaly RMS {rms_mc * 1e5:.2f} mGal "
+          f"(linearised {rms_lin * 1e5:.2f} mGal; at ignition {math.sqrt(ms_lin[0]) * 1e5:.2f}, at touchdown "
+          f"{math.sqrt(ms_lin[-1]) * 1e5:.2f}); coefficient anomaly RMS {rms_coef * 1e5:.2f} mGal")
+    assert rms_mc == pytest.approx(rms_lin, rel=0.06)
+    assert 0.5 < rms_mc / 7.6e-4 < 2.0 and 0.5 < rms_coef / 3.0e-4 < 2.0
+    gl_path = Path(os.environ.get("LUNARMC_DATA_DIR", ROOT.parent.parent / "shared" / "data")) / "GL0660B_80x80_noheader.grv"
+    if gl_path.is_file() and f.nmax >= 50:
+        from lunarmc.gravity import read_gravity_field
+
+        gl = read_gravity_field(gl_path, gm_m3ps2=4.90280030555540e12, r_ref_m=1738.0e3, nmax=50)
+        d = f.truncated(50).accel(r_pa) - gl.accel(r_pa)
+        print(f"  LP165P - GL0660B along the same path: RMS {math.sqrt(np.mean(np.sum(d * d, axis=1))) * 1e5:.2f} mGal")
 
 
 # ---------------------------------------------------------------------------- navigation

@@ -249,3 +249,58 @@ def test_aim_time_window_from_the_tracking_pass(setup):
         v, _ = win.visible(np.array([ap["t_aos"] + dt]), x[None, :3], st, ctx.table,
                            float(ctx.windows["elevation_mask_deg"]), ctx.r_moon_m)
         assert bool(v[0]) == expect
+
+
+def test_gravity_anomaly_in_the_rendezvous_truth(setup):
+    """The rendezvous truth carries the per-run anomaly (mascons on in the default truth).
+
+    (a) Zero mascon draws and the coefficient source off: the run's truth arrays are the nominal
+    truth's own (bit-identical runs); a 20 % Imbrium draw, or the coefficient source on, gives
+    other arrays with the anomaly term and moves the aim point.
+    (b) Size along the nominal phasing orbit (insertion to the aim, every 900 s over ~2 days, 15-230 km):
+    the mascon anomaly's RMS over 600 sampler draws through the run path against the independent
+    linearised estimate (:func:`anomaly_reference.linearised_mean_square`) within 6 % (several
+    basins contribute; standard error ~1.5 %); the coefficient anomaly from the analytic degree
+    variance at each radius. Measured (README): mascons 8.2 mGal RMS (linearised 8.1; 70 mGal at
+    the closest basin pass), coefficients 5.9 mGal; held within a factor 2."""
+    import dataclasses
+
+    from anomaly_reference import linearised_mean_square, monte_carlo_mean_square
+    from lunarmc.core import forces as cf
+
+    cfg, ctx, srcs = setup
+    an = ctx.anomaly
+    assert an is not None and an.mascons is not None and an.coefficients.active
+    off = [dataclasses.replace(s, enabled=False) if s.kind == "field" else s for s in srcs]
+    zero = dict(MISMATCHES_OFF)
+    fa_nom = M._truth_model(ctx, srcs, zero)[0]
+    assert M.run_truth(ctx, off, zero, seed_sequence_from_seed(3))[0] is fa_nom
+    imb = {**zero, **{f"mascon_mass_scale.{b}": (0.2 if b == "imbrium" else 0.0) for b in an.mascons.names}}
+    fa_imb = M.run_truth(ctx, off, imb, seed_sequence_from_seed(3))[0]
+    assert fa_imb is not fa_nom and fa_imb.flags[cf.F_MASCONS] == 1 and fa_imb.flags[cf.F_ANOM_NMAX] == 8
+    fa_cu = M.run_truth(ctx, srcs, zero, seed_sequence_from_seed(3))[0]
+    assert fa_cu.flags[cf.F_MASCONS] == 0 and fa_cu.flags[cf.F_ANOM_NMAX] == 30
+    r0 = M.simulate_run(ctx, zero, seed_sequence_from_seed(1), off, navigation="perfect")
+    r1 = M.simulate_run(ctx, imb, seed_sequence_from_seed(1), off, navigation="perfect")
+    assert r0["status"] == r1["status"] == "ok"
+    assert abs(r1["metrics"]["aim_along_m"] - r0["metrics"]["aim_along_m"]) > 1.0
+    # (b) along the nominal orbit
+    s = r0["series"]
+    t = s["t_s"].to_numpy()[::3] + ctx.t0
+    r = s[["x_mci_m", "y_mci_m", "z_mci_m"]].to_numpy()[::3]
+    pa = np.array([np.array(cf.rotation_mci_to_pa(ti, ctx.fa_onboard)).reshape(3, 3) @ ri for ti, ri in zip(t, r)])
+    mm = an.mascons
+    ms_lin = linearised_mean_square(pa, mm.fit.mascons.r_pa_m, mm.fit.mascons.gm_m3ps2, mm.enu, mm.fit.base_degree)
+    ms_mc = monte_carlo_mean_square(an, fa_nom, pa, srcs, 600, "rendezvous/anomaly-test")
+    rms_lin, rms_mc = math.sqrt(ms_lin.mean()), math.sqrt(ms_mc.mean())
+    from lunarmc.models import load_gravity
+
+    f, _ = load_gravity(cfg, "truth")
+    rn = np.linalg.norm(pa, axis=1)
+    rms_coef = math.sqrt(np.mean([an.coefficients.accel_rms_mps2(f.gm_m3ps2, f.r_ref_m, x) ** 2 for x in rn]))
+    h = rn - 1737.4e3
+    print(f"phasing orbit ({h.min() / 1e3:.0f}-{h.max() / 1e3:.0f} km, {pa.shape[0]} epochs): mascon anomaly RMS "
+          f"{rms_mc * 1e5:.2f} mGal (linearised {rms_lin * 1e5:.2f}, largest epoch {math.sqrt(ms_lin.max()) * 1e5:.1f}); "
+          f"coefficient anomaly RMS {rms_coef * 1e5:.2f} mGal")
+    assert rms_mc == pytest.approx(rms_lin, rel=0.06)
+    assert 0.5 < rms_mc / 8.2e-5 < 2.0 and 0.5 < rms_coef / 5.9e-5 < 2.0
