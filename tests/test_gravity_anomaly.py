@@ -130,3 +130,26 @@ def test_builtin_field_has_no_basin_signal(cfg):
     row = sample_inputs(srcs, [0], 1, "descent/x").to_dict("records")[0]
     rows, dC, _ = an.run_terms(inputs_by_source(row, srcs), seed_sequence_from_seed(1), srcs)
     assert rows.shape == (0, 4) and dC.shape == (9, 9)
+
+
+def test_report_paragraph(cfg, tmp_path):
+    """The report's configuration section states the anomaly: the fitted basins (a table and its
+    CSV, six rows) and the coefficient model with its expected RMS; 'Off' when both switches are off."""
+    import pandas as pd
+
+    from lunarmc.analysis.report import _Doc, _gravity_anomaly_paragraph
+
+    doc = _Doc(tmp_path / "report.md", tmp_path / "figures", tmp_path / "tables")
+    doc.section(1, "configuration")
+    _gravity_anomaly_paragraph(doc, cfg, {"descent", "rendezvous"})
+    text = "\n".join(doc.lines)
+    assert "Monte Carlo truth gravity anomaly" in text and "| imbrium |" in text
+    assert "Coefficient uncertainty: 0.5 x 0.00025 / n^2" in text and "mGal at 15 km" in text
+    tab = pd.read_csv(tmp_path / "tables" / "gravity_anomaly_mascons.csv")
+    assert len(tab) == 6 and list(tab["basin"])[0] == "imbrium"
+    c = copy.deepcopy(cfg)
+    c["forces"]["truth"]["mascons"] = c["forces"]["truth"]["gravity_uncertainty"] = False
+    doc2 = _Doc(tmp_path / "r2.md", tmp_path / "f2", tmp_path / "t2")
+    doc2.section(1, "configuration")
+    _gravity_anomaly_paragraph(doc2, c, {"descent"})
+    assert any(line.startswith("Off (") for line in doc2.lines)

@@ -761,6 +761,7 @@ def _section_config(doc: _Doc, cfg: Mapping, results_dir: Path, summary, plan, c
         doc.state_missing("the descent models: descent/nominal/summary.json was not found")
     if not isinstance(plan, Mapping):
         doc.state_missing("the rendezvous models: rendezvous/plan/plan.json was not found")
+    _gravity_anomaly_paragraph(doc, cfg, {s.mission for s in scs})
     try:
         import yaml
 
@@ -769,6 +770,68 @@ def _section_config(doc: _Doc, cfg: Mapping, results_dir: Path, summary, plan, c
                       *text.rstrip().splitlines(), "```", "", "</details>", ""]
     except Exception:  # pragma: no cover - yaml always installed
         pass
+
+
+def _gravity_anomaly_paragraph(doc: _Doc, cfg: Mapping, missions):
+    """The Monte Carlo truth's per-run gravity anomaly (lunarmc.gravity.anomaly): the fitted basin
+    mascons (from the study's content-keyed fit cache) and the coefficient model."""
+    t = (cfg.get("forces") or {}).get("truth") or {}
+    doc.sub("Monte Carlo truth gravity anomaly")
+    if not (t.get("mascons") or t.get("gravity_uncertainty")):
+        doc.p("Off (`forces.truth.mascons` and `forces.truth.gravity_uncertainty` are false): every run's truth "
+                 "gravity is the nominal field.")
+        return
+    mission = next((m for m in ("descent", "rendezvous") if m in missions), None)
+    if mission is None:
+        doc.p("No descent or rendezvous scenario: no run carries the anomaly.")
+        return
+    try:
+        import warnings
+
+        from lunarmc.gravity.anomaly import truth_anomaly
+        from lunarmc.mc.dispersions import mission_error_sources
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            an = truth_anomaly(cfg, mission_error_sources(cfg, mission), mission)
+    except Exception as exc:  # noqa: BLE001 - the report states what it cannot show
+        doc.state_missing(f"the gravity anomaly model ({type(exc).__name__}: {exc})")
+        return
+    doc.p("Each dispersed run adds a zero-mean anomaly to the nominal truth field, as a separate term of its force "
+             "model (the nominal truth and the onboard models are unchanged): the dispersion of basin point mascons "
+             "fitted to the truth field's basin signal above degree L (mass x (1 + `mascon_mass_scale`), position + "
+             "`mascon_position`, dispersed minus nominal, minus its degree <= L part so that the Moon's GM, centre of "
+             "mass and long wavelengths stay), and a draw of `gravity_coefficients` (the field's coefficient "
+             "uncertainty).")
+    md = an.description.get("mascons") or {}
+    if an.mascons is not None:
+        fit = an.mascons.fit
+        s = fit.summary
+        doc.table(["basin", "centre lat, lon [deg]", "fitted lat, lon [deg]", "depth [km]", "GM [m^3/s^2]",
+                   "basin signal RMS before -> after [mGal]", "held-out grid [mGal]"],
+                  [[b["name"], f"{b['centre_lat_deg']:.1f}, {b['centre_lon_deg']:.1f}",
+                    f"{b['lat_deg']:.2f}, {b['lon_deg']:.2f}", f"{b['depth_m'] / 1e3:.0f}", f"{b['gm_m3ps2']:.3g}",
+                    f"{b['rms_signal_mps2'] * 1e5:.0f} -> {b['rms_residual_mps2'] * 1e5:.0f}",
+                    f"{b['rms_check_signal_mps2'] * 1e5:.0f} -> {b['rms_check_residual_mps2'] * 1e5:.0f}"]
+                   for b in fit.basins], csv_name="gravity_anomaly_mascons.csv",
+                  caption=fit.mascons.source)
+        doc.p(f"Basin signal RMS {s['rms_signal_mps2'] * 1e5:.0f} -> {s['rms_residual_mps2'] * 1e5:.0f} mGal on "
+                 f"the fit grid ({s['reduction'] * 100:.0f} % explained), {s['rms_check_signal_mps2'] * 1e5:.0f} -> "
+                 f"{s['rms_check_residual_mps2'] * 1e5:.0f} mGal on the held-out grid at "
+                 f"{s['check_altitude_m'] / 1e3:g} km ({s['check_reduction'] * 100:.0f} %).")
+    elif md:
+        doc.p(f"Mascon dispersion: {md.get('note', 'off')}.")
+    cd = an.description.get("coefficients") or {}
+    if cd:
+        rms = cd.get("accel_rms_mps2") or {}
+        p = cd.get("params") or {}
+        model = (f"file sigmas x {p.get('sigma_scale')}" if cd.get("model") == "sigmas" else
+                 f"{p.get('kaula_scale')} x {p.get('kaula_k')} / n^2 x min(1, (n / {p.get('taper_degree')})^"
+                 f"{p.get('taper_power')})")
+        text = (f"Coefficient uncertainty: {model}, degrees {cd.get('degree_min')}-{cd.get('degree_max')}"
+                + (f"; expected RMS acceleration {', '.join(f'{v * 1e5:.1f} mGal at {k[:-2]} km' for k, v in rms.items())}"
+                   if rms else "") + (f" ({cd['note']})" if cd.get("note") else "") + ".")
+        doc.p(text)
 
 
 def _section_nominal(doc: _Doc, results_dir: Path, summary, plan, conf):
