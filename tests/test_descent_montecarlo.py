@@ -351,9 +351,9 @@ def test_anomaly_size_along_the_nominal_descent(base_cfg, terrain):
     in tests/test_gravity_uncertainty.py). Measured (README, Monte Carlo section): mascon
     anomaly RMS 76 mGal (linearised 75 mGal; 59 at ignition, 74 at touchdown), coefficient
     anomaly 30 mGal; the test holds them within a factor 2, so a change of the fit or of the
-    dispersion that moves them is seen. For scale, printed only: the actual LP165P error along
-    the same path (LP165P - GRAIL GL0660B, both to degree 50), far smaller over this well-tracked
-    nearside site."""
+    dispersion that moves them is seen. For scale: the actual LP165P error along the same path
+    (LP165P - GRAIL GL0660B, both to degree 50), far smaller over this well-tracked nearside site
+    (measured 3.1 mGal, held within a factor 2)."""
     ctx = _ctx(base_cfg, terrain)
     an = ctx.anomaly
     mm = an.mascons
@@ -381,7 +381,9 @@ def test_anomaly_size_along_the_nominal_descent(base_cfg, terrain):
 
         gl = read_gravity_field(gl_path, gm_m3ps2=4.90280030555540e12, r_ref_m=1738.0e3, nmax=50)
         d = f.truncated(50).accel(r_pa) - gl.accel(r_pa)
-        print(f"  LP165P - GL0660B along the same path: RMS {math.sqrt(np.mean(np.sum(d * d, axis=1))) * 1e5:.2f} mGal")
+        rms_real = math.sqrt(np.mean(np.sum(d * d, axis=1)))
+        print(f"  LP165P - GL0660B along the same path: RMS {rms_real * 1e5:.2f} mGal")
+        assert 0.5 < rms_real / 3.1e-5 < 2.0          # measured 3.06 mGal (README)
 
 
 # ---------------------------------------------------------------------------- navigation

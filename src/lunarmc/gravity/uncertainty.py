@@ -28,11 +28,11 @@ descent site the LP165P error is smaller than its global RMS.
 
 Default degree 30: the acceleration RMS of the measured error summed to degree 30 is 65 %
 of that to 50 at 15 km height, 88 % at 100 km and 98 % at 210 km; the position response of
-a flight at 1.7 km/s (per degree, acceleration x (wavelength / (2 pi v))^2) converges
-faster: 95 % at 15 km, 98 % at 100 km and 100 % at 210 km by degree 30. The degree-30
-anomaly costs about half of the nominal degree-50 truth acceleration per call (measured by
-``bench/anomaly.py``: x 1.46 with the anomaly against the nominal truth alone, x 1.97
-for degree 50).
+a flight at 1.7 km/s (per degree, acceleration x (wavelength / (2 pi v))^2, the heuristic of
+``bench/anomaly.py``) converges faster: 95 % at 15 km, 99 % at 100 km and 100 % at 210 km by
+degree 30 (82 %, 94 %, 99 % by degree 20). The degree-30 anomaly costs roughly a third to
+two thirds of the nominal degree-50 truth acceleration per call (``bench/anomaly.py``, ratios
+against the nominal truth in the same run; degree 50 about three quarters more).
 """
 
 from __future__ import annotations
