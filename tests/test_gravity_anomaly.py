@@ -153,3 +153,21 @@ def test_report_paragraph(cfg, tmp_path):
     doc2.section(1, "configuration")
     _gravity_anomaly_paragraph(doc2, c, {"descent"})
     assert any(line.startswith("Off (") for line in doc2.lines)
+
+
+@pytest.mark.slow
+def test_anomaly_bench_quick(tmp_path):
+    """bench/anomaly.py --quick runs, checks itself (exit 0) and writes the documented layout."""
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "anomaly.json"
+    res = subprocess.run([sys.executable, str(ROOT / "bench" / "anomaly.py"), "--quick", "--json", str(out)],
+                         capture_output=True, text=True, cwd=ROOT, timeout=900)
+    assert res.returncode == 0, res.stderr[-2000:]
+    data = json.loads(out.read_text())
+    assert data["ok"] and data["self_check"]["ratio"] == pytest.approx(1.0, abs=0.12)
+    assert {"nominal", "coefficients_deg30"} <= set(data["timing"])
+    for v in data["timing"].values():
+        assert v["ns_per_call"] > 0 and v["ratio_to_nominal"] > 0
