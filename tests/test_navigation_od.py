@@ -39,12 +39,19 @@ def setup():
 
 
 def _ensemble(setup, mismatch_on: bool):
+    """The runs with the default models, or (``mismatch_on`` False) with truth = onboard: every
+    mismatch off and no per-run gravity anomaly (mascon draws zero, the coefficient source off)."""
+    import dataclasses
+
     ctx, srcs, inputs = setup
+    if not mismatch_on:
+        srcs = [dataclasses.replace(s, enabled=False) if s.kind == "field" else s for s in srcs]
     out = []
     for row in inputs:
         row = dict(row)
         if not mismatch_on:
             row.update({m: False for m in MISMATCHES})
+            row.update({c: 0.0 for c in row if c.startswith(("mascon_mass_scale.", "mascon_position."))})
         res = M.simulate_run(ctx, row, seed_sequence_from_seed(int(row["seed"])), srcs, navigation="filter",
                              keep_details=True)
         assert res["status"] == "ok", res["reason"]
