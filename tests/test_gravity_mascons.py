@@ -225,6 +225,15 @@ def test_basin_fit_on_lp165p_against_held_out_and_grail(lp_fit, lp165p):
     for b in lp_fit.basins:
         assert b["gm_m3ps2"] > 0.0 and not b["at_bound"]
         assert 10e3 < b["depth_m"] < 600e3
+    # the README's table (GM m^3/s^2, depth km, basin-signal RMS before -> after mGal), within 1.5x
+    readme = {"imbrium": (2.91e9, 457, 181, 45), "serenitatis": (8.45e8, 319, 211, 52),
+              "crisium": (1.58e8, 162, 176, 66), "nectaris": (5.21e7, 101, 117, 60),
+              "humorum": (6.19e7, 96, 128, 56), "orientale": (4.17e7, 76, 138, 94)}
+    for name, vals in readme.items():
+        b = by[name]
+        got = (b["gm_m3ps2"], b["depth_m"] / 1e3, b["rms_signal_mps2"] * 1e5, b["rms_residual_mps2"] * 1e5)
+        for g, v in zip(got, vals):
+            assert 1 / 1.5 < g / v < 1.5, (name, got, vals)
     gl_path = DATA / "GL0660B_80x80_noheader.grv"
     if not gl_path.is_file():
         pytest.skip(f"{gl_path} not available")
