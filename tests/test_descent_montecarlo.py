@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 import subprocess
 import sys
 import types
@@ -28,6 +29,8 @@ from lunarmc.mc import runner
 from lunarmc.mc.dispersions import apply_mismatches
 from lunarmc.mc.samplers import sample_inputs
 from lunarmc.mc.seeding import seed_sequence_from_seed
+
+from anomaly_reference import high_pass_point_mass, linearised_mean_square, monte_carlo_mean_square
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -73,7 +76,7 @@ def _items(cfg, run_ids, key="descent/test"):
     return [(int(r["run_id"]), r, seed_sequence_from_seed(int(r["seed"])), srcs) for r in inp.to_dict("records")]
 
 
-def _disable(cfg, kinds=("bias", "process", "navigation", "mismatch")):
+def _disable(cfg, kinds=("bias", "process", "navigation", "field", "mismatch")):
     return {s.name: {"enabled": False} for s in mc.sources(cfg) if s.kind in kinds}
 
 
@@ -88,8 +91,9 @@ def _same(a: dict, b: dict) -> bool:
 def test_zero_dispersion_run_equals_nominal_summary(base_cfg, terrain, which):
     # dispersions_off: every bias/process source disabled, model mismatches at their
     # defaults (truth = the full config truth); all_off: mismatches off too (truth = onboard).
-    kinds = ("bias", "process", "navigation") if which == "dispersions_off" else ("bias", "process", "navigation",
-                                                                                  "mismatch")
+    kinds = ("bias", "process", "navigation", "field")
+    if which == "all_off":
+        kinds += ("mismatch",)
     cfg = _with_overrides(base_cfg, _disable(base_cfg, kinds))
     ctx = _ctx(cfg, terrain)
     (rid, row, rss, srcs), = _items(cfg, [0])
@@ -211,7 +215,7 @@ def test_dem_height_error_raises_the_free_fall(base_cfg, terrain):
     # onboard DEM 0.5 m above the truth: engine cut-off 4.5 m above the true ground, so
     # v_td^2 - v_td0^2 = 2 g 0.5 m (energy; g = GM/r^2 at the site; the 4 m/s cut-off
     # speeds are < 0.05 m/s, third bodies and rotation change g by < 1e-4): 1 %.
-    off = _disable(base_cfg, ("bias", "process", "navigation"))
+    off = _disable(base_cfg, ("bias", "process", "navigation", "field"))
     cfg0 = _with_overrides(base_cfg, off)
     cfg1 = _with_overrides(base_cfg, {**off, "dem_height_error": {"enabled": True, "distribution": "fixed",
                                                                    "params": {"value": 0.5}}})
@@ -257,7 +261,7 @@ def test_dispersed_start_rtn_and_ignition_delay(base_cfg, terrain):
 def test_safe_landing_false_on_a_hazard(base_cfg, terrain):
     from lunarmc.terrain import evaluate_point
 
-    off = _disable(base_cfg, ("bias", "process", "navigation"))
+    off = _disable(base_cfg, ("bias", "process", "navigation", "field"))
     cfg = _with_overrides(base_cfg, off)
     it = _items(cfg, [0])[0]
     clean = mc.run_one(_ctx(cfg, terrain), *it)
@@ -288,36 +292,98 @@ def test_safe_landing_false_on_a_hazard(base_cfg, terrain):
 def test_mascon_dispersions(base_cfg, terrain):
     from lunarmc.core.forces import accel_mci
 
-    off = _disable(base_cfg, ("bias", "process", "navigation"))
+    off = _disable(base_cfg, ("bias", "process", "navigation", "field"))
     scale = {"enabled": True, "distribution": "fixed", "params": {"value": [0.2, 0, 0, 0, 0, 0]}}
     cfg = _with_overrides(base_cfg, {**off, "mascon_mass_scale": scale})
     cfg["forces"]["truth"]["mascons"] = True
     ctx = _ctx(cfg, terrain)
-    assert ctx.mascons_on and ctx.entry.mascons.names[0] == "imbrium"
+    mm = ctx.anomaly.mascons
+    assert ctx.mascons_on and mm.names[0] == "imbrium"
     it = _items(cfg, [0])[0]
-    spec = mc._run_spec(ctx, 0, it[1], it[3])
-    # the run's extra truth acceleration is +20 % of the nominal Imbrium point mass: its
-    # magnitude at the site equals 0.2 GM / d^2 (the other dispersed/nominal pairs cancel;
-    # 1e-9 relative: they cancel to round-off of the ~1e-4 m/s^2 terms)
-    mm = ctx.entry.mascons
+    spec = mc._run_spec(ctx, 0, it[1], it[3], it[2])
+    # the run's extra truth acceleration is +20 % of the nominal Imbrium point mass above the
+    # base degree (the other basins have zero draws and add nothing), against an independent
+    # evaluation of that high-passed point mass; 1e-8 relative: the difference of two full
+    # accelerations (1.6 m/s^2) carries ~1e-16 * 1.6 m/s^2 of rounding on a ~1e-5 m/s^2 term
     fa0 = ctx.setup.truth.force_arrays
     t = ctx.setup.t0_tdb_s + 500.0
     p_pa = ctx.setup.site.site_pa_m * 1.001
     p = ctx.setup.site.pa_to_mci(t, p_pa)
     a_m = np.array(accel_mci(t, *p, 0.0, 0.0, 0.0, 2400.0, spec.fa, spec.work))
     a_0 = np.array(accel_mci(t, *p, 0.0, 0.0, 0.0, 2400.0, fa0, ctx.setup.work))
-    d = np.linalg.norm(mm.r_pa_m[0] - p_pa)
-    assert np.linalg.norm(a_m - a_0) == pytest.approx(0.2 * mm.gm_m3ps2[0] / d ** 2, rel=1e-9)
+    gm = mm.fit.mascons.gm_m3ps2[0]
+    ref_pa = 0.2 * gm * high_pass_point_mass(p_pa, mm.fit.mascons.r_pa_m[0], mm.fit.base_degree)
+    ref = ctx.setup.site.pa_to_mci(t, ref_pa)   # a rotation (both frames are Moon-centred)
+    assert np.linalg.norm(a_m - a_0 - ref) < 1e-8 * np.linalg.norm(ref)
+    # the high pass matters: the raw point mass (0.2 GM / d^2) differs by more than 10 %
+    d = np.linalg.norm(mm.fit.mascons.r_pa_m[0] - p_pa)
+    assert abs(np.linalg.norm(a_m - a_0) / (0.2 * gm / d ** 2) - 1.0) > 0.1
     res = mc.run_one(ctx, *it)
     assert res["status"] == "ok"
     # zero mascon dispersion: the plain truth field, bit-identical to mascons off
     cfg0 = _with_overrides(base_cfg, off)
+    cfg0["forces"]["truth"]["mascons"] = False
     cfg0m = copy.deepcopy(cfg0)
     cfg0m["forces"]["truth"]["mascons"] = True
+    ctx0m = _ctx(cfg0m, terrain)
+    assert ctx0m.mascons_on
+    spec0 = mc._run_spec(ctx0m, 0, *_items(cfg0m, [0])[0][1:2], _items(cfg0m, [0])[0][3], _items(cfg0m, [0])[0][2])
+    assert spec0.fa is ctx0m.setup.truth.force_arrays         # the nominal arrays themselves
     a = mc.run_one(_ctx(cfg0, terrain), *_items(cfg0, [0])[0])
-    b = mc.run_one(_ctx(cfg0m, terrain), *_items(cfg0m, [0])[0])
+    b = mc.run_one(ctx0m, *_items(cfg0m, [0])[0])
     assert _same(a["metrics"], b["metrics"])
     assert res["metrics"]["fuel_kg"] != a["metrics"]["fuel_kg"]
+
+
+def test_anomaly_size_along_the_nominal_descent(base_cfg, terrain):
+    """The default study's per-run truth anomaly along the nominal descent (ignition to
+    touchdown, 60 epochs of the flown trajectory), and what the spec's 20 % / 20 km mascon
+    dispersion implies there.
+
+    Mascons: the mean square over 800 draws of the sampler (the run path: run_terms ->
+    with_anomaly -> anomaly_pa) against the independent linearised estimate
+    ``sum_k GM_k^2 [0.2^2 |u_k|^2 + (20 km)^2 (1 + 0.2^2) sum_axes |du_k/dr_k|^2]`` of
+    :func:`anomaly_reference.linearised_mean_square` (high-passed unit fields from the Legendre
+    series, not lunarmc's kernels): RMS over the trajectory within 6 % (sampling: the nearest
+    basin dominates, ~4 effective degrees of freedom, relative standard error ~1.3 % of the RMS
+    at 800 draws; the neglected (sigma_d / distance)^2 terms < 0.3 %). Coefficients: the analytic
+    degree-variance RMS at each point's radius (its agreement with draws through the kernel is
+    in tests/test_gravity_uncertainty.py). Measured (README, Monte Carlo section): mascon
+    anomaly RMS 76 mGal (linearised 75 mGal; 59 at ignition, 74 at touchdown), coefficient
+    anomaly 30 mGal; the test holds them within a factor 2, so a change of the fit or of the
+    dispersion that moves them is seen. For scale: the actual LP165P error along the same path
+    (LP165P - GRAIL GL0660B, both to degree 50), far smaller over this well-tracked nearside site
+    (measured 3.1 mGal, held within a factor 2)."""
+    ctx = _ctx(base_cfg, terrain)
+    an = ctx.anomaly
+    mm = an.mascons
+    assert mm is not None and an.coefficients is not None and an.coefficients.active
+    res = sim.simulate(ctx.setup)
+    rows = res.rows
+    idx = np.linspace(0, rows.shape[0] - 1, 60).astype(int)
+    t = rows[idx, 0]                       # core.descent R_T; R_X = 1..6: r, v (MCI)
+    r_pa, _ = ctx.setup.site.mci_to_pa_state(t, rows[idx, 1:4], rows[idx, 4:7])
+    ms_lin = linearised_mean_square(r_pa, mm.fit.mascons.r_pa_m, mm.fit.mascons.gm_m3ps2, mm.enu, mm.fit.base_degree)
+    ms_mc = monte_carlo_mean_square(an, ctx.setup.truth.force_arrays, r_pa, ctx.sources, 800, "descent/anomaly-test")
+    rms_lin, rms_mc = math.sqrt(ms_lin.mean()), math.sqrt(ms_mc.mean())
+    f = ctx.setup.truth.gravity_field
+    rn = np.linalg.norm(r_pa, axis=1)
+    rms_coef = math.sqrt(np.mean([an.coefficients.accel_rms_mps2(f.gm_m3ps2, f.r_ref_m, r) ** 2 for r in rn]))
+    h = rn - 1737.4e3
+    print(f"descent ({h.min() / 1e3:.1f}-{h.max() / 1e3:.1f} km): mascon anomaly RMS {rms_mc * 1e5:.2f} mGal "
+          f"(linearised {rms_lin * 1e5:.2f} mGal; at ignition {math.sqrt(ms_lin[0]) * 1e5:.2f}, at touchdown "
+          f"{math.sqrt(ms_lin[-1]) * 1e5:.2f}); coefficient anomaly RMS {rms_coef * 1e5:.2f} mGal")
+    assert rms_mc == pytest.approx(rms_lin, rel=0.06)
+    assert 0.5 < rms_mc / 7.6e-4 < 2.0 and 0.5 < rms_coef / 3.0e-4 < 2.0
+    gl_path = Path(os.environ.get("LUNARMC_DATA_DIR", ROOT.parent / "shared" / "data")) / "GL0660B_80x80_noheader.grv"
+    if gl_path.is_file() and f.nmax >= 50:
+        from lunarmc.gravity import read_gravity_field
+
+        gl = read_gravity_field(gl_path, gm_m3ps2=4.90280030555540e12, r_ref_m=1738.0e3, nmax=50)
+        d = f.truncated(50).accel(r_pa) - gl.accel(r_pa)
+        rms_real = math.sqrt(np.mean(np.sum(d * d, axis=1)))
+        print(f"  LP165P - GL0660B along the same path: RMS {rms_real * 1e5:.2f} mGal")
+        assert 0.5 < rms_real / 3.1e-5 < 2.0          # measured 3.06 mGal (README)
 
 
 # ---------------------------------------------------------------------------- navigation

@@ -22,3 +22,11 @@ def check_montecarlo(cfg: dict) -> None:
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ConfigError("montecarlo.scenarios", f"scenario names must be unique, repeated: {', '.join(dup)}")
+
+
+@register
+def check_gravity_anomaly(cfg: dict) -> None:
+    """The per-run truth-gravity anomaly settings (:func:`lunarmc.gravity.anomaly.check_config`)."""
+    from lunarmc.gravity.anomaly import check_config
+
+    check_config(cfg)
