@@ -556,6 +556,24 @@ properties:
           segments_arc: {type: integer, minimum: 2, default: 5}
           substeps: {description: RK4 sub-steps per segment, type: integer, minimum: 1, default: 8}
           max_iterations: {type: integer, minimum: 1, default: 300}
+      truth_gravity_table:
+        description: >-
+          Monte Carlo descents - the truth SH field tabulated along the descent corridor
+          (lunarmc.descent.gravity_table; tricubic interpolation of the non-central part, the
+          exact sum outside the box; central term and mascons exact). Default grid vs the
+          exact LP165P degree-50 sum: max 1e-10 m/s^2 over the box (tests/test_gravity_table.py)
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          enabled: {type: boolean, default: true}
+          along_spacing_m: {type: number, exclusiveMinimum: 0, default: 2000.0}
+          cross_spacing_m: {type: number, exclusiveMinimum: 0, default: 2000.0}
+          radial_spacing_m: {type: number, exclusiveMinimum: 0, default: 1000.0}
+          along_margin_m: {type: number, minimum: 0, default: 30000.0}
+          cross_margin_m: {type: number, minimum: 0, default: 8000.0}
+          below_margin_m: {type: number, minimum: 0, default: 4000.0}
+          above_margin_m: {type: number, minimum: 0, default: 6000.0}
       output:
         type: object
         additionalProperties: false

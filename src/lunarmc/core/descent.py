@@ -64,6 +64,7 @@ import numpy as np
 
 from lunarmc.core._jit import njit
 from lunarmc.core.forces import accel_mci
+from lunarmc.core.gravity_table import accel_mci_table
 
 # ----------------------------------------------------------------------------- phases
 PH_BRAKING = 0
@@ -1500,31 +1501,35 @@ def engine_apply(cmd, dt, gp, tp, gs, noise, applied):
 
 # =========================================================================== truth
 @njit
-def _deriv7(t, x, y, z, vx, vy, vz, m, tx, ty, tz, mdot, fa, work):
-    ax, ay, az = accel_mci(t, x, y, z, vx, vy, vz, m, fa, work)
+def _deriv7(t, x, y, z, vx, vy, vz, m, tx, ty, tz, mdot, fa, work, gt=None):
+    if gt is None:
+        ax, ay, az = accel_mci(t, x, y, z, vx, vy, vz, m, fa, work)
+    else:
+        ax, ay, az = accel_mci_table(t, x, y, z, vx, vy, vz, m, fa, work, gt)
     im = 1.0 / m
     return ax + tx * im, ay + ty * im, az + tz * im, -mdot
 
 
 @njit
-def truth_rk4(t, y, dt, tx, ty, tz, mdot, fa, work, out):
+def truth_rk4(t, y, dt, tx, ty, tz, mdot, fa, work, out, gt=None):
     """RK4 step of the truth 7-state with the thrust vector (N, MCI) and mass flow (kg/s)
-    held over the step."""
+    held over the step. ``gt``: optional :data:`lunarmc.core.gravity_table.GravityTable` of
+    the truth's SH field (None: the exact :func:`~lunarmc.core.forces.accel_mci`)."""
     x, yy, z, vx, vy, vz, m = y[0], y[1], y[2], y[3], y[4], y[5], y[6]
     h2 = 0.5 * dt
-    a1x, a1y, a1z, m1 = _deriv7(t, x, yy, z, vx, vy, vz, m, tx, ty, tz, mdot, fa, work)
+    a1x, a1y, a1z, m1 = _deriv7(t, x, yy, z, vx, vy, vz, m, tx, ty, tz, mdot, fa, work, gt)
     a2x, a2y, a2z, m2 = _deriv7(t + h2, x + h2 * vx, yy + h2 * vy, z + h2 * vz,
                                 vx + h2 * a1x, vy + h2 * a1y, vz + h2 * a1z, m + h2 * m1,
-                                tx, ty, tz, mdot, fa, work)
+                                tx, ty, tz, mdot, fa, work, gt)
     b3x = vx + h2 * a2x
     b3y = vy + h2 * a2y
     b3z = vz + h2 * a2z
     a3x, a3y, a3z, m3 = _deriv7(t + h2, x + h2 * (vx + h2 * a1x), yy + h2 * (vy + h2 * a1y),
                                 z + h2 * (vz + h2 * a1z), b3x, b3y, b3z, m + h2 * m2,
-                                tx, ty, tz, mdot, fa, work)
+                                tx, ty, tz, mdot, fa, work, gt)
     a4x, a4y, a4z, m4 = _deriv7(t + dt, x + dt * b3x, yy + dt * b3y, z + dt * b3z,
                                 vx + dt * a3x, vy + dt * a3y, vz + dt * a3z, m + dt * m3,
-                                tx, ty, tz, mdot, fa, work)
+                                tx, ty, tz, mdot, fa, work, gt)
     h6 = dt / 6.0
     b2x = vx + h2 * a1x
     b2y = vy + h2 * a1y
@@ -1558,19 +1563,19 @@ def event_value(phase, kind, t, y, off, gp, gs):
 
 
 @njit
-def advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, y_out):
+def advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, y_out, gt=None):
     """Advance the truth by one step with the thrust held; stop exactly at the event.
 
     ``kind`` is the event kind of the step (:func:`guidance_step`). For height/touchdown
     events, if the event function changes sign over the step the step is re-taken from
     ``y`` with a shorter length found by the Illinois method on the re-stepped states
-    (no interpolation, no overshoot; tolerance 1e-6 m).
+    (no interpolation, no overshoot; tolerance 1e-6 m). ``gt`` as in :func:`truth_rk4`.
 
     Returns
     -------
     (dt_taken, hit) : (float, bool)
     """
-    truth_rk4(t, y, dt, applied[0], applied[1], applied[2], mdot, fa, work, y_out)
+    truth_rk4(t, y, dt, applied[0], applied[1], applied[2], mdot, fa, work, y_out, gt)
     if kind == EVK_TIME:
         return dt, True
     if kind == EVK_NONE:
@@ -1592,7 +1597,7 @@ def advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, y_out):
     tau = dt
     for _ in range(60):
         tau = (lo * ghi - hi * glo) / (ghi - glo)
-        truth_rk4(t, y, tau, applied[0], applied[1], applied[2], mdot, fa, work, y_out)
+        truth_rk4(t, y, tau, applied[0], applied[1], applied[2], mdot, fa, work, y_out, gt)
         g = event_value(phase, kind, t + tau, y_out, off, gp, gs)
         if abs(g) < 1e-6 or hi - lo < 1e-9:
             break
@@ -1791,12 +1796,13 @@ def descent_begin(t0, x0, gp, gs, cand_c, cand_f, nav_err, ev, ls, y, est):
 
 @njit
 def descent_step(fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec, rec_every, ev,
-                 ls, y, yn, est, off, cmd, applied, scratch):
+                 ls, y, yn, est, off, cmd, applied, scratch, gt=None):
     """One guidance cycle of a descent begun with :func:`descent_begin`: guidance on the
     estimate, engine, one integration step (with event location), the failure checks and the
     phase change. Returns True once the descent has ended (touchdown or failure); then call
     :func:`descent_end`. ``y``, ``yn``, ``est``, ``off`` (7), ``cmd`` (4), ``applied`` (6) and
-    ``scratch`` (N_SCRATCH) are the caller's buffers, kept between calls."""
+    ``scratch`` (N_SCRATCH) are the caller's buffers, kept between calls; ``gt`` as in
+    :func:`truth_rk4`."""
     if ls[LS_DONE] != 0.0:
         return True
     t0 = ls[LS_T0]
@@ -1841,7 +1847,7 @@ def descent_step(fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec, 
             _record(rec, krow, t, tel, y, applied, phase, mdot)
             krow += 1
             force_rec = False
-        dtt, hit = advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn)
+        dtt, hit = advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn, gt)
         nstep += 1
         t_sum += applied[3] * dtt
         if dtt > 0.0:
@@ -1940,7 +1946,7 @@ def descent_end(rec, info, ls, y, applied):
 
 @njit
 def run_descent(t0, x0, fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec,
-                rec_every, ev, info):
+                rec_every, ev, info, gt=None):
     """Fly the whole closed-loop descent from ``x0`` at ``t0`` (one call, no Python objects):
     :func:`descent_begin`, :func:`descent_step` until it reports the end, :func:`descent_end`.
 
@@ -1972,11 +1978,14 @@ def run_descent(t0, x0, fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise
         Per-phase summary (see ``E_*``).
     info : float64[N_INFO]
         ``I_STATUS`` (``ST_*``), ``I_FAIL_PHASE``, ``I_NROWS``, ``I_T_END``, ...
+    gt : GravityTable, optional
+        Tabulated truth SH field along the corridor (:mod:`lunarmc.core.gravity_table`);
+        None (default): the exact sum.
     """
     ls, y, yn, est, off, cmd, applied, scratch = descent_buffers()
     descent_begin(t0, x0, gp, gs, cand_c, cand_f, nav_err, ev, ls, y, est)
     while not descent_step(fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec, rec_every, ev,
-                           ls, y, yn, est, off, cmd, applied, scratch):
+                           ls, y, yn, est, off, cmd, applied, scratch, gt):
         pass
     descent_end(rec, info, ls, y, applied)
 

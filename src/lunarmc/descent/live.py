@@ -37,9 +37,10 @@ class DescentObserver:
 
 
 def fly_stepwise(t0, x0, fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec, rec_every, ev, info,
-                 observer: DescentObserver) -> None:
+                 observer: DescentObserver, gravity_table=None) -> None:
     """:func:`lunarmc.core.descent.run_descent`, cycle by cycle, with ``observer`` told of every
-    trajectory row and phase end as they happen (same arguments, same results)."""
+    trajectory row and phase end as they happen (same arguments, same results; ``gravity_table``
+    is run_descent's ``gt``)."""
     ls, y, yn, est, off, cmd, applied, scratch = kd.descent_buffers()
     x0 = np.ascontiguousarray(x0, dtype=np.float64)
     kd.descent_begin(float(t0), x0, gp, gs, cand_c, cand_f, nav_err, ev, ls, y, est)
@@ -48,8 +49,12 @@ def fly_stepwise(t0, x0, fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_nois
     done = False
     while not done:
         phase = int(ls[kd.LS_PHASE])
-        done = kd.descent_step(fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec, int(rec_every), ev,
-                               ls, y, yn, est, off, cmd, applied, scratch)
+        if gravity_table is None:
+            done = kd.descent_step(fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec, int(rec_every), ev,
+                                   ls, y, yn, est, off, cmd, applied, scratch)
+        else:
+            done = kd.descent_step(fa, work, gp, tp, gs, cand_c, cand_f, nav_err, thr_noise, rec, int(rec_every), ev,
+                                   ls, y, yn, est, off, cmd, applied, scratch, gravity_table)
         k = min(int(ls[kd.LS_KROW]), n_rec)
         if k > sent:
             observer.rows(rec[sent:k].copy(), gs)

@@ -264,6 +264,9 @@ class _SetupEntry:
     truth: dict = field(default_factory=dict)      # switch key -> (force arrays, work, description)
     mascons: Any = None                            # _MasconModel or None (not built yet / off)
     ephemeris_table: Any = None
+    tables: dict = field(default_factory=dict)     # field_key -> GravityTable (corridor tables)
+    table_of: dict = field(default_factory=dict)   # id-based memo -> field_key
+    nominal_track: Any = None                      # (t_tdb_s, r_mci_m) of the nominal flight
 
 
 def cached_setup(cfg: Mapping, terrain="auto", srcs=None):
@@ -407,6 +410,7 @@ class DescentContext:
     thr0: np.ndarray = field(repr=False, default=None)
     safety: dict = field(default_factory=dict)
     default_switches: dict = field(default_factory=dict)
+    table_settings: Any = None
 
     @property
     def models(self) -> dict:
@@ -500,11 +504,14 @@ def prepare_context(cfg: Mapping, navigation: str = "perfect", srcs=None, terrai
                                     for k, (d, sel) in enumerate(zip(terr.fine_dems, terr.fine_selections))
                                     if d is not None}
     default = {s.name: bool(s.enabled) for s in srcs if s.kind == "mismatch"}
+    from lunarmc.descent.gravity_table import table_settings
+
+    tset = table_settings(cfg)
     ctx = DescentContext(cfg=dict(cfg), navigation=navigation, setup=setup, sources=srcs,
                          inject_zero_thrust_run=None if inject is None else int(inject),
                          mascons_on=mascons_on, filter_fn=fn, filter_error=err, prepare_s=0.0, entry=ent,
                          rec=np.zeros((n_rec, kd.N_REC)), gs0=gs0, nav0=np.zeros((1, 7)), thr0=np.zeros(1),
-                         safety=safety, default_switches=default)
+                         safety=safety, default_switches=default, table_settings=tset)
     # the setup's own truth is the default switch combination
     key = _switch_key(default)
     if key not in ent.truth:
@@ -640,6 +647,7 @@ class _RunSpec:
     dem_err_m: float
     values: dict
     injected: bool
+    gt: Any = None
 
 
 def _run_spec(ctx: DescentContext, run_id: int, inputs: Mapping, srcs) -> _RunSpec:
@@ -680,7 +688,43 @@ def _run_spec(ctx: DescentContext, run_id: int, inputs: Mapping, srcs) -> _RunSp
         gp = gp.copy()
         for i in (kd.G_H3, kd.G_H4, kd.G_H5):
             gp[i] += dem
-    return _RunSpec(t0, x0, ee, tp, gp, fa, work, dem, vals, injected)
+    return _RunSpec(t0, x0, ee, tp, gp, fa, work, dem, vals, injected, gravity_table(ctx, fa))
+
+
+def gravity_table(ctx: DescentContext, fa):
+    """The corridor table of the SH field of truth force model ``fa``
+    (:func:`lunarmc.descent.gravity_table.build_gravity_table` along the setup's nominal
+    flight, built once per distinct field and kept with the setup), or None when
+    ``descent.truth_gravity_table.enabled`` is false or the field has no SH terms.
+
+    Runs of the same field share one table (the one-at-a-time mismatch cases switch third
+    bodies and minor effects, not the field); per-run mascons are not in it (evaluated
+    exactly, :func:`lunarmc.core.gravity_table.gravity_pa_table`).
+    """
+    from lunarmc.descent.gravity_table import build_gravity_table, field_key
+
+    st = ctx.table_settings
+    if st is None or not st.enabled or int(fa.flags[cf.F_NMAX]) < 1:
+        return None
+    ent = ctx.entry
+    memo = (id(fa.C), id(fa.S), int(fa.flags[cf.F_NMAX]), int(fa.flags[cf.F_MMAX]),
+            float(fa.params[cf.P_GM_MOON]), float(fa.params[cf.P_R_REF]), st)
+    key = ent.table_of.get(memo)
+    if key is None:
+        key = (field_key(fa), st)
+        ent.table_of[memo] = key
+        ent.table_of.setdefault("_keep", []).append((fa.C, fa.S))  # ids stay valid
+    gt = ent.tables.get(key)
+    if gt is None:
+        if ent.nominal_track is None:
+            from lunarmc.descent.simulate import simulate
+
+            nom = simulate(ctx.setup, record=True)
+            rows = nom.rows
+            ent.nominal_track = (rows[:, kd.R_T].copy(), rows[:, kd.R_X:kd.R_X + 3].copy())
+        gt = build_gravity_table(fa, ent.nominal_track[0], ent.nominal_track[1], st)
+        ent.tables[key] = gt
+    return gt
 
 
 def _mascon_offsets(vals: Mapping, srcs, mm: _MasconModel) -> np.ndarray:
@@ -731,13 +775,17 @@ def _fly_perfect(ctx: DescentContext, spec: _RunSpec, observer=None):
     x = np.ascontiguousarray(spec.x0, dtype=np.float64)
     t_start = time.perf_counter()
     if observer is None:
-        kd.run_descent(spec.t0, x, spec.fa, spec.work, spec.gp, spec.tp, gs, setup.cand_c, setup.cand_f,
-                       ctx.nav0, ctx.thr0, ctx.rec, 1, ev, info)
+        if spec.gt is None:
+            kd.run_descent(spec.t0, x, spec.fa, spec.work, spec.gp, spec.tp, gs, setup.cand_c, setup.cand_f,
+                           ctx.nav0, ctx.thr0, ctx.rec, 1, ev, info)
+        else:
+            kd.run_descent(spec.t0, x, spec.fa, spec.work, spec.gp, spec.tp, gs, setup.cand_c, setup.cand_f,
+                           ctx.nav0, ctx.thr0, ctx.rec, 1, ev, info, spec.gt)
     else:
         from lunarmc.descent.live import fly_stepwise
 
         fly_stepwise(spec.t0, x, spec.fa, spec.work, spec.gp, spec.tp, gs, setup.cand_c, setup.cand_f,
-                     ctx.nav0, ctx.thr0, ctx.rec, 1, ev, info, observer)
+                     ctx.nav0, ctx.thr0, ctx.rec, 1, ev, info, observer, gravity_table=spec.gt)
     wall = time.perf_counter() - t_start
     code = int(info[kd.I_STATUS])
     fp = int(info[kd.I_FAIL_PHASE])
@@ -753,7 +801,8 @@ def _fly_filter(ctx: DescentContext, spec: _RunSpec, run_ss, srcs, observer=None
     sens = _sensor_errors(spec.values, srcs, spec.dem_err_m)
     res, nav = ctx.filter_fn(ctx.setup, x0=spec.x0, t0_tdb_s=spec.t0, engine_errors=spec.engine,
                              sensor_errors=sens, rng=rng, record=True, record_every=1, force_arrays=spec.fa,
-                             **({} if observer is None else {"observer": observer}))
+                             **({} if observer is None else {"observer": observer}),
+                             **({} if spec.gt is None else {"gravity_table": spec.gt}))
     return res, nav
 
 
@@ -1027,7 +1076,7 @@ def _nav_metrics(nav: pd.DataFrame | None) -> dict:
 
 # ================================================================================= runs
 def run_one(context: DescentContext, run_id: int, inputs: Mapping, run_ss: np.random.SeedSequence,
-            srcs=None, observer=None) -> dict:
+            srcs=None, observer=None, series: bool = True) -> dict:
     """Runner hook: one descent (see the module docstring).
 
     Parameters
@@ -1043,6 +1092,9 @@ def run_one(context: DescentContext, run_id: int, inputs: Mapping, run_ss: np.ra
         The sources the row was sampled with (default: the context's).
     observer : lunarmc.descent.live.DescentObserver, optional
         Told of the run as it flies (``lunarmc record --connect``); the results are the same.
+    series : bool
+        False: leave ``series`` None if the run is ok (the series of a failed run is always
+        built); everything else is the same.
 
     Returns
     -------
@@ -1074,7 +1126,7 @@ def run_one(context: DescentContext, run_id: int, inputs: Mapping, run_ss: np.ra
     events = _events(ctx, res, failed)
     if spec.injected:
         events.insert(0, {"t_s": 0.0, "event": "injected_failure:zero_thrust"})
-    series = _series(ctx, res, nav)
+    series = _series(ctx, res, nav) if (series or failed is not None) else None
     return {"status": "ok" if failed is None else "failed", "reason": reason, "metrics": metrics,
             "series": series, "events": events}
 
@@ -1085,7 +1137,7 @@ def _exception_result(exc: BaseException) -> dict:
             "reason": f"exception: {type(exc).__name__}: {exc} ({Path(tb.filename).name}:{tb.lineno})"}
 
 
-def run_many(context: DescentContext, items: Sequence, progress=None) -> list[dict]:
+def run_many(context: DescentContext, items: Sequence, progress=None, series_runs: int | None = None) -> list[dict]:
     """Runner hook: the runs of a chunk, in order (``items``: ``(run_id, inputs, run_ss, sources)``).
 
     Perfect navigation: one numba kernel call per run with the context's buffers (trajectory
@@ -1093,12 +1145,15 @@ def run_many(context: DescentContext, items: Sequence, progress=None) -> list[di
     the input unpacking, the touchdown evaluation and the decimated series. A run that
     raises becomes a failed row with the exception in its reason (as the runner does), so
     the batch never falls back to one-by-one. ``progress`` (tqdm-like, optional) is
-    updated once per run.
+    updated once per run. ``series_runs`` (optional): the series of an ok run with id
+    ``>= series_runs`` is not built (``series`` None; the chunk does not keep it, see
+    :func:`lunarmc.mc.runner.run_chunk`); the other outputs are the same.
     """
     out = []
     for rid, inputs, rss, srcs in items:
         try:
-            res = run_one(context, int(rid), inputs, rss, srcs)
+            res = run_one(context, int(rid), inputs, rss, srcs,
+                          series=series_runs is None or int(rid) < int(series_runs))
         except Exception as exc:  # recorded, the chunk goes on
             res = _exception_result(exc)
         out.append(res)

@@ -16,6 +16,11 @@ Mission adapters (``MISSIONS``) expose::
         # {"status": "ok"|"failed", "reason": str, "metrics": {...},
         #  "series": DataFrame | None, "events": list[dict]}
     run_many(context, items) -> list[dict]         # optional batch path (items as run_one args)
+
+A ``run_many`` that takes ``series_runs`` is told which series the chunk keeps (those of
+runs ``< series_runs`` and of failed runs, :func:`run_chunk`): it may leave ``series`` None
+for the others (building a run's series DataFrame costs more than the run itself on the
+fast descent path); every other output is the same.
 """
 
 from __future__ import annotations
@@ -68,6 +73,7 @@ class _Adapter:
         params = inspect.signature(impl.run_one).parameters
         self._run_one_takes_sources = len(params) >= 5
         self._run_one_takes_observer = "observer" in params
+        self._run_many_takes_series_runs = self.has_batch and "series_runs" in inspect.signature(impl.run_many).parameters
 
     def sources(self, cfg):
         if hasattr(self.impl, "sources"):
@@ -86,7 +92,9 @@ class _Adapter:
             return self.impl.run_one(context, run_id, inputs, run_ss, sources)
         return self.impl.run_one(context, run_id, inputs, run_ss)
 
-    def run_many(self, context, items, progress=None):
+    def run_many(self, context, items, progress=None, series_runs=None):
+        if series_runs is not None and self._run_many_takes_series_runs:
+            return self.impl.run_many(context, items, progress=progress, series_runs=series_runs)
         return self.impl.run_many(context, items, progress=progress)
 
 
@@ -223,8 +231,12 @@ def _failed(reason: str) -> dict:
 
 
 def run_runs(cfg: Mapping, sc: Scenario, run_ids: Sequence[int], progress: bool = True,
-             observer=None) -> tuple[pd.DataFrame, list, list]:
+             observer=None, series_runs: int | None = None) -> tuple[pd.DataFrame, list, list]:
     """Simulate runs; returns (runs table, per-run results, metric units).
+
+    ``series_runs``: the caller keeps only the series of runs ``< series_runs`` and of failed
+    runs (passed to a ``run_many`` that accepts it, which may then skip the other series);
+    None (default): every run's series.
 
     ``observer``: passed to the mission's ``run_one`` (one by one, no batch path), which tells
     it of each run as it flies (``lunarmc record --connect``); the results are the same (a
@@ -249,7 +261,7 @@ def run_runs(cfg: Mapping, sc: Scenario, run_ids: Sequence[int], progress: bool 
         raise InputError(f"mission {sc.mission!r} cannot report a run while it flies (no observer support)")
     if adapter.has_batch and observer is None:
         try:
-            results = list(adapter.run_many(context, items, progress=bar))
+            results = list(adapter.run_many(context, items, progress=bar, series_runs=series_runs))
         except Exception as exc:  # the batch path failed as a whole: fall back to one by one
             log.warning("batch path of %s failed (%s); running one by one", sc.mission, exc)
             results = []
@@ -303,7 +315,7 @@ def run_chunk(cfg: Mapping, scenario: str, chunk: int, out_dir: Path, series_roo
     sc = get_scenario(cfg, scenario)
     n = total_runs(cfg, sc)
     ids = chunk_run_ids(n, sc.chunks, chunk)
-    table, results, metric_units = run_runs(cfg, sc, ids, progress=progress)
+    table, results, metric_units = run_runs(cfg, sc, ids, progress=progress, series_runs=sc.series_runs)
     out_dir = Path(out_dir)
     units, meta = _table_metadata(cfg, sc, table, metric_units, {"chunk": chunk, "chunks": sc.chunks})
     events = []

@@ -371,7 +371,8 @@ def _coast_estimate(x, t_start, dt, fa, work):
 def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_noise=None,
                       sensor_errors: dict | None = None, rng: np.random.Generator = None,
                       record=True, record_every=None, force_arrays=None, *,
-                      filter_cfg: FilterConfig | None = None, x0_estimate=None, observer=None):
+                      filter_cfg: FilterConfig | None = None, x0_estimate=None, observer=None,
+                      gravity_table=None):
     """Fly one closed-loop descent with the onboard EKF in the loop.
 
     Parameters
@@ -408,6 +409,9 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
         state moved to ``t0_tdb_s``.
     observer : lunarmc.descent.live.DescentObserver, optional, keyword-only
         Told of every trajectory row, phase end and navigation row as the run flies.
+    gravity_table : GravityTable, optional, keyword-only
+        Tabulated truth SH field (:mod:`lunarmc.core.gravity_table`, for ``force_arrays``'s
+        field); None (default): the exact sum.
 
     Returns
     -------
@@ -587,7 +591,10 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
                 observer.rows(rec[krow - 1:krow].copy(), gs)
         for i in range(6):
             off[i] = est[i] - y[i]
-        dtt, hit = kd.advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn)
+        if gravity_table is None:
+            dtt, hit = kd.advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn)
+        else:
+            dtt, hit = kd.advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn, gravity_table)
         nstep += 1
         if kw >= block.shape[0]:
             block = rng.standard_normal((512, NW))

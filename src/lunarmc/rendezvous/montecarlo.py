@@ -125,6 +125,7 @@ __all__ = [
     "prepare",
     "prepare_context",
     "run_one",
+    "run_many",
     "simulate_run",
     "lvlh_relative",
     "navigation_rtn",
@@ -1019,7 +1020,8 @@ def _failed(reason, msg, metrics=None, events=None, series=None):
 
 
 def simulate_run(ctx: RendezvousContext, inputs: Mapping, run_ss: np.random.SeedSequence, srcs,
-                 navigation: str | None = None, keep_details: bool = False, observer=None) -> dict:
+                 navigation: str | None = None, keep_details: bool = False, observer=None,
+                 series: bool = True) -> dict:
     """Fly one run (see the module docstring); returns the runner's result mapping.
 
     Parameters
@@ -1043,15 +1045,17 @@ def simulate_run(ctx: RendezvousContext, inputs: Mapping, run_ss: np.random.Seed
         for failed runs and, before the exception propagates, if the run raises). The
         results are the same with or without it. An exception of the observer propagates as
         :class:`lunarmc.rendezvous.live.ObserverError`.
+    series : bool
+        False: ``series`` is None in the result of an ok run (failed runs always have it).
     """
     if observer is None:
-        return _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, None)
+        return _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, None, series)
     from lunarmc.rendezvous.live import _Guarded
 
     obs = _Guarded(observer)
     try:
         obs.begin(ctx)
-        res = _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs)
+        res = _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs, series)
     except BaseException as exc:
         try:
             observer.finish(_failed("exception", f"{type(exc).__name__}: {exc}"))
@@ -1062,7 +1066,7 @@ def simulate_run(ctx: RendezvousContext, inputs: Mapping, run_ss: np.random.Seed
     return res
 
 
-def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
+def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs, want_series=True):
     """Body of :func:`simulate_run` (``obs``: guarded observer or None)."""
     from lunarmc.mc.seeding import source_generator
     from lunarmc.navigation.orbit_determination import OrbitDeterminationFilter, execution_covariance, nees
@@ -1279,7 +1283,8 @@ def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
         nis = np.array([(v, dof) for _, v, dof in od.nis])
         metrics["od_nis_mean"] = float(nis[:, 0].sum() / nis[:, 1].sum()) if nis.size else math.nan
     events.append({"t_s": ctx.t_f - ctx.t0, "event": "aim_point"})
-    res = {"status": "ok", "reason": "", "metrics": metrics, "series": series(), "events": events}
+    res = {"status": "ok", "reason": "", "metrics": metrics, "series": series() if want_series else None,
+           "events": events}
     if not ok_w:
         res["window_violations"] = viol
     if keep_details:
@@ -1465,3 +1470,26 @@ def run_one(context: RendezvousContext, run_id: int, inputs: Mapping, run_ss: np
     if srcs is None:
         srcs = sources(context.cfg)
     return simulate_run(context, inputs, run_ss, srcs, observer=observer)
+
+
+def run_many(context: RendezvousContext, items, progress=None, series_runs: int | None = None) -> list[dict]:
+    """Runner hook: the runs of a chunk in order (``items``: ``(run_id, inputs, run_ss, sources)``),
+    each as :func:`run_one`; the series of an ok run with id ``>= series_runs`` is not built
+    (the chunk does not keep it, :func:`lunarmc.mc.runner.run_chunk`). A run that raises is a
+    failed row with the exception in its reason, as the runner makes it."""
+    import traceback
+    from pathlib import Path
+
+    out = []
+    for rid, inputs, rss, srcs in items:
+        keep = series_runs is None or int(rid) < int(series_runs)
+        try:
+            res = simulate_run(context, inputs, rss, sources(context.cfg) if srcs is None else srcs, series=keep)
+        except Exception as exc:  # recorded, the chunk goes on
+            tb = traceback.extract_tb(exc.__traceback__)[-1]
+            res = {"status": "failed", "metrics": {}, "series": None, "events": [],
+                   "reason": f"exception: {type(exc).__name__}: {exc} ({Path(tb.filename).name}:{tb.lineno})"}
+        out.append(res)
+        if progress is not None:
+            progress.update(1)
+    return out
