@@ -134,7 +134,12 @@ def main() -> int:
     from lunarmc.config import load_config
 
     cfg = load_config(req["config"], list(req.get("overrides") or []))
-    out = {"lunarmc": os.path.dirname(__import__("lunarmc").__file__), "cases": []}
+    from lunarmc.config import resolve_path
+
+    gfile = resolve_path(cfg, (cfg.get("gravity") or {}).get("truth", {}).get("file"))
+    out = {"lunarmc": os.path.dirname(__import__("lunarmc").__file__), "cases": [],
+           "truth_gravity_file": None if gfile is None else str(gfile),
+           "truth_gravity_file_found": bool(gfile is not None and gfile.is_file())}
     for case in req["cases"]:
         out["cases"].append(_run_case(cfg, case["scenario"], int(case["runs"]), req.get("series_runs"),
                                       bool(req.get("quick_terrain"))))

@@ -1,55 +1,62 @@
-"""Monte Carlo throughput: descent and rendezvous runs per second, one core and all cores.
+"""Monte Carlo throughput on one core, against a baseline measured in the same run, with
+correctness gates.
 
-Descent (Mission A): ``config/default.yaml`` - truth gravity LP165P at degree 50, Earth,
-Sun and Jupiter, SRP with shadows, relativity, tide, drag, DE421 rotation (the onboard
-model at degree 8) - with perfect navigation and the default dispersions of every error
-source (``lunarmc.mc.dispersions.default_descent_sources``), sampled with
-``lunarmc.mc.samplers.sample_inputs`` (random). Timed: the adapter's batch path
-:func:`lunarmc.descent.montecarlo.run_many` over ``N`` runs (inputs -> kernel ->
-metrics, events and the decimated series of every run), after a warm-up of two runs;
-the setup (terrain, site selection, aim point) is built once beforehand and reported as
-``setup_s``. The full benchmark uses the default synthetic terrain (2300 px coarse DEM);
-``--quick`` uses a 400 px one (the per-run cost hardly depends on it: one footprint fit
-at the touchdown point).
+The three cases of issue 15 (part 3), each a scenario of ``config/default.yaml`` (truth:
+LP165P degree 50, Earth, Sun, Jupiter, SRP with shadows, relativity, tide, drag, DE421
+rotation; onboard degree 8):
 
-* ``one_core``: ``numba.set_num_threads(1)``, one process (the descent kernel is serial).
-* ``all_cores``: ``os.cpu_count()`` forked worker processes (as the Snakemake chunk jobs
-  run side by side), each running a contiguous slice of the runs; wall time of the whole
-  batch (the pool is started and warm before timing; results are counted in the workers
-  and not shipped back).
-* ``kernel_nominal_s``: one undispersed :func:`lunarmc.descent.simulate.simulate` call
-  without recording (the kernel alone), for the Python overhead of the adapter;
-  ``stepwise_nominal_s`` the same flight stepped cycle by cycle from Python with a no-op
-  observer (the path of ``lunarmc record --connect``), ``stepwise_over_kernel`` their ratio.
+* ``descent_perfect`` - ``descent_dispersed`` (perfect navigation, the kernel batch path);
+* ``descent_filter`` - ``descent_filter`` (the filterpy EKF in the loop);
+* ``rendezvous_replan`` - ``rendezvous_replan`` (orbit determination and re-planning of
+  maneuvers 2-4).
 
-Rendezvous (Mission B, if :mod:`lunarmc.rendezvous.montecarlo` is importable): the same
-config, the adapter's ``run_one`` per run (re-planning of maneuvers 2-4 in every run),
-``navigation = perfect`` and ``filter`` (EKF ground orbit determination), one core and all
-cores as above. If the module is absent the JSON says ``available: false`` with the reason.
+Each is flown, run for run, by three code versions, each in its own process on one core
+(``bench/_mc_worker.py``: the chunk job's adapter calls, ``numba.set_num_threads(1)``, after
+a warm-up run; setup and ``prepare`` outside the timing), one after the other:
 
-Targets (issue 6): >= 20 descent runs/s and >= 2 rendezvous runs/s on one core.
+* ``baseline`` - the code before this work (git revision ``BASELINE_REV``, extracted with
+  ``git archive`` into ``results/bench/baseline-<rev>/`` and imported from there; its numba
+  cache stays there, so only the first benchmark run compiles it);
+* ``exact`` - today's code with the corridor gravity table off
+  (``descent.truth_gravity_table.enabled=false``): the model of the baseline;
+* ``default`` - today's code as configured (table on by default).
+
+Throughput is **successful runs per second** (``ok_runs_per_second``: runs with status ok /
+wall time), so a change that makes runs fail early cannot raise it. ``speedup`` is
+``default`` over ``baseline``.
+
+Correctness gates (the script exits with status 1 if any fails; the JSON says which):
+
+* ``identical``: the ``exact`` runs table (every run's status, reason and metrics, floats
+  bit for bit: SHA-256 of ``float.hex``) equals the baseline's, and for the rendezvous the
+  ``default`` one too (its model is unchanged);
+* ``approximation`` (descents): the ``default`` runs have the baseline's statuses, and
+  every metric of :data:`TABLE_TOLERANCES` differs from the exact one by at most its
+  tolerance (stated there: far below the Monte Carlo spread of that metric, which is
+  reported beside it);
+* ``ok_count``: the ``default`` code has as many successful runs as the baseline.
 
 Usage::
 
-    .venv/bin/python bench/montecarlo.py [--json FILE] [--quick] [--runs N]
-        [--rendezvous-runs N] [--workers W]
+    .venv/bin/python bench/montecarlo.py [--json FILE] [--quick] [--descent-runs N]
+        [--filter-runs N] [--rendezvous-runs N] [--baseline REV | --no-baseline]
 
-Output JSON: ``{"benchmark": "montecarlo", "quick", "descent": {"available", "config",
-"truth_model", "setup_s", "prepare_s", "kernel_nominal_s", "stepwise_nominal_s",
-"stepwise_over_kernel", "one_core": {"runs", "ok",
-"seconds", "runs_per_second", "ms_per_run"}, "all_cores": {..., "workers", "speedup"},
-"target_runs_per_second_one_core", "meets_target"}, "rendezvous": {"available",
-"reason"?, "perfect": {"one_core", "all_cores"}, "filter": {...}, "one_core" (= perfect),
-"target_runs_per_second_one_core", "meets_target"}, "machine", "settings"}``.
+``--quick``: small synthetic DEMs (400 px / 300 px; the per-run cost hardly depends on
+them) and a few runs. Default runs: 200 / 100 / 40. Targets (issue 15, one core): 100
+descents/s with perfect navigation, 20 with the filter, 8 rendezvous/s; ``meets_target``
+in the JSON (not a gate: timings depend on the machine's load, recorded in ``machine``).
 """
 
 from __future__ import annotations
 
-import importlib
-import multiprocessing as mp
+import json
+import math
 import os
+import subprocess
 import sys
+import tarfile
 import time
+from io import BytesIO
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -57,200 +64,193 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 import _common  # noqa: E402
 
-CONFIG = ROOT / "config" / "default.yaml"
-DESCENT_TARGET = 20.0
-RENDEZVOUS_TARGET = 2.0
-
-#: state inherited by forked workers
-_STATE: dict = {}
-
-
-def _small_terrain(seed: int = 3):
-    from lunarmc.descent.simulate import DescentTerrain
-    from lunarmc.terrain import generate_coarse_dem, generate_fine_dem, select_sites
-
-    c = generate_coarse_dem(seed, n_px=400, pixel_m=1.0).dem
-    cs = select_sites(c, n_candidates=8, nadir_xy_m=(0.0, 0.0))
-    best = cs.candidates[0]
-    f = generate_fine_dem(c, (best.x_m, best.y_m), seed + 1, n_px=300, pixel_m=0.1).dem
-    fs = select_sites(f, n_candidates=8, nadir_xy_m=(best.x_m, best.y_m))
-    return DescentTerrain(c, f, cs, fs, {"bench": "small synthetic DEMs (--quick)"})
+CONFIG = "config/default.yaml"
+#: The code before the speed work of issue 15 part 3 (the branch point of ``wp-speed``).
+BASELINE_REV = "900e9cb"
+TARGETS = {"descent_perfect": 100.0, "descent_filter": 20.0, "rendezvous_replan": 8.0}
+SCENARIOS = {"descent_perfect": "descent_dispersed", "descent_filter": "descent_filter",
+             "rendezvous_replan": "rendezvous_replan"}
+#: Largest allowed |table - exact| per metric, with the reason. The table's acceleration
+#: error is <= 1e-10 m/s^2 (tests/test_gravity_table.py): over a 550 s descent that is
+#: <= 0.5 * 1e-10 * 550^2 = 1.5e-5 m of position; the closed loop then flies it out. The
+#: tolerances are 10-100x that propagated bound and 4-6 orders below the spreads.
+TABLE_TOLERANCES = {
+    "landing_east_m": 1e-3, "landing_north_m": 1e-3, "landing_error_m": 1e-3,
+    "fuel_kg": 1e-4, "duration_s": 1e-3, "touchdown_vertical_speed_mps": 1e-4,
+    "touchdown_horizontal_speed_mps": 1e-4, "hover_position_error_m": 1e-3,
+    "braking_end_height_error_m": 1e-3, "braking_end_speed_error_mps": 1e-4,
+}
 
 
-def _items(sources, n, seed, key, offset=0):
-    from lunarmc.mc.samplers import sample_inputs
-    from lunarmc.mc.seeding import seed_sequence_from_seed
+# ----------------------------------------------------------------------- code versions
+def baseline_tree(rev: str, root: Path = ROOT) -> Path:
+    """The source tree of git revision ``rev`` under ``results/bench/baseline-<rev>/`` (made
+    with ``git archive`` the first time)."""
+    full = subprocess.run(["git", "rev-parse", "--verify", f"{rev}^{{commit}}"], cwd=root, capture_output=True,
+                          text=True)
+    if full.returncode != 0:
+        raise RuntimeError(f"baseline revision {rev!r} not found in {root} ({full.stderr.strip()})")
+    sha = full.stdout.strip()
+    dest = root / "results" / "bench" / f"baseline-{sha[:12]}"
+    stamp = dest / ".complete"
+    if not stamp.exists():
+        arc = subprocess.run(["git", "archive", "--format=tar", sha, "src", "config", "workflow/schemas"],
+                             cwd=root, capture_output=True)
+        if arc.returncode != 0:
+            raise RuntimeError(f"git archive {sha} failed: {arc.stderr.decode()[-500:]}")
+        dest.mkdir(parents=True, exist_ok=True)
+        with tarfile.open(fileobj=BytesIO(arc.stdout)) as tf:
+            tf.extractall(dest)
+        stamp.write_text(sha + "\n")
+    return dest
 
-    inp = sample_inputs(sources, range(offset, offset + n), seed, key)
-    return [(int(r["run_id"]), r, seed_sequence_from_seed(int(r["seed"])), sources) for r in inp.to_dict("records")]
 
-
-def _run_items(kind, items):
-    ctx = _STATE[f"{kind}_ctx"]
-    mod = _STATE[f"{kind}_mod"]
-    if hasattr(mod, "run_many"):
-        res = mod.run_many(ctx, items)
-    else:
-        res = [mod.run_one(ctx, *it) for it in items]
-    return len(res), sum(r.get("status") == "ok" for r in res)
-
-
-def _worker(args):
-    kind, lo, hi = args
+def run_worker(tree: Path, cases: list, overrides=(), quick=False, label="") -> dict:
+    """Run ``bench/_mc_worker.py`` with ``lunarmc`` imported from ``tree/src``."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(tree / "src") + os.pathsep + env.get("PYTHONPATH", "")
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    env.setdefault("OMP_NUM_THREADS", "1")
+    env["NUMBA_NUM_THREADS"] = "1"
+    if "LUNARMC_DATA_DIR" not in env and _common.DATA_DIR.is_dir():
+        env["LUNARMC_DATA_DIR"] = str(_common.DATA_DIR)
+    req = {"config": str(tree / CONFIG), "overrides": list(overrides), "quick_terrain": bool(quick),
+           "series_runs": 20, "cases": cases}
     t0 = time.perf_counter()
-    n, ok = _run_items(kind, _STATE[f"{kind}_items"][lo:hi])
-    return n, ok, time.perf_counter() - t0
+    p = subprocess.run([sys.executable, str(HERE / "_mc_worker.py")], input=json.dumps(req), capture_output=True,
+                       text=True, env=env, cwd=str(ROOT))
+    if p.returncode != 0 or "@@RESULT@@" not in p.stdout:
+        raise RuntimeError(f"worker {label} failed (exit {p.returncode}):\n{p.stderr[-3000:]}")
+    out = json.loads(p.stdout.split("@@RESULT@@", 1)[1])
+    want = str((tree / "src" / "lunarmc").resolve())
+    if str(Path(out["lunarmc"]).resolve()) != want:
+        raise RuntimeError(f"worker {label} imported lunarmc from {out['lunarmc']}, not {want}")
+    out["wall_s"] = time.perf_counter() - t0
+    if not out.get("truth_gravity_file_found"):
+        print(f"warning: {label}: truth gravity file {out.get('truth_gravity_file')} not found (built-in field; "
+              "set LUNARMC_DATA_DIR)", file=sys.stderr)
+    return out
 
 
-def _one_core(kind, items) -> dict:
-    import numba
-
-    numba.set_num_threads(1)
-    t0 = time.perf_counter()
-    n, ok = _run_items(kind, items)
-    dt = time.perf_counter() - t0
-    return {"runs": n, "ok": ok, "seconds": dt, "runs_per_second": n / dt, "ms_per_run": 1e3 * dt / n}
-
-
-def _all_cores(kind, items, workers: int, one_core_rate: float) -> dict:
-    _STATE[f"{kind}_items"] = items
-    n = len(items)
-    bounds = [(kind, n * k // workers, n * (k + 1) // workers) for k in range(workers)]
-    ctx = mp.get_context("fork")
-    with ctx.Pool(workers) as pool:
-        pool.map(_noop, range(workers))                 # workers up before timing
-        t0 = time.perf_counter()
-        parts = pool.map(_worker, bounds, chunksize=1)
-        dt = time.perf_counter() - t0
-    runs = sum(p[0] for p in parts)
-    rate = runs / dt
-    return {"runs": runs, "ok": sum(p[1] for p in parts), "seconds": dt, "runs_per_second": rate,
-            "ms_per_run": 1e3 * dt / runs, "workers": workers,
-            "worker_seconds": [p[2] for p in parts],
-            "speedup": rate / one_core_rate if one_core_rate > 0 else None}
+# ------------------------------------------------------------------------------ checks
+def compare_metrics(a: dict, b: dict, tolerances: dict) -> dict:
+    """Largest |a - b| per metric over the runs both have (and the spread of ``a``)."""
+    out = {}
+    for m, tol in tolerances.items():
+        diffs, vals = [], []
+        for rid, ma in a.items():
+            mb = b.get(rid, {})
+            x, y = ma.get(m), mb.get(m)
+            if x is None and y is None:
+                continue
+            if x is None or y is None:
+                diffs.append(math.inf)
+                continue
+            diffs.append(abs(float(x) - float(y)))
+            vals.append(float(x))
+        mx = max(diffs) if diffs else 0.0
+        n = len(vals)
+        mean = sum(vals) / n if n else 0.0
+        std = math.sqrt(sum((v - mean) ** 2 for v in vals) / n) if n else 0.0
+        out[m] = {"max_abs_diff": mx, "tolerance": tol, "std_over_runs": std, "ok": mx <= tol}
+    return out
 
 
-def _noop(_):
-    return 0
+def gates(case: str, res: dict) -> dict:
+    """Correctness gates of one case from the ``baseline`` / ``exact`` / ``default`` results."""
+    base, exact, dflt = res.get("baseline"), res.get("exact"), res["default"]
+    g = {}
+    if base is not None:
+        g["identical"] = {"ok": exact["hash"] == base["hash"], "exact_hash": exact["hash"],
+                          "baseline_hash": base["hash"]}
+        if case == "rendezvous_replan":
+            g["identical"]["ok"] = g["identical"]["ok"] and dflt["hash"] == base["hash"]
+        g["ok_count"] = {"ok": dflt["ok"] >= base["ok"], "default_ok": dflt["ok"], "baseline_ok": base["ok"]}
+    if case != "rendezvous_replan":
+        cmp = compare_metrics(exact["metrics"], dflt["metrics"], TABLE_TOLERANCES)
+        same_status = exact["status_by_run"] == dflt["status_by_run"]
+        g["approximation"] = {"ok": same_status and all(v["ok"] for v in cmp.values()),
+                              "same_statuses": same_status, "metrics": cmp}
+    return g
 
 
-def _truth_summary(desc: dict) -> dict:
-    g = desc.get("gravity", {})
-    return {"gravity_degree": int(g.get("degree", 0)), "gravity_field": g.get("field"),
-            "third_bodies": list(desc.get("third_bodies", [])), "srp": bool(desc.get("srp")),
-            "relativity": bool(desc.get("relativity")), "tide": bool(desc.get("tide")),
-            "drag": bool(desc.get("drag")), "rotation": desc.get("rotation"),
-            "mascons": int(desc.get("mascons", 0) or 0)}
-
-
-def bench_descent(cfg, n_runs: int, workers: int, quick: bool) -> dict:
-    from lunarmc.descent import montecarlo as dmc
-    from lunarmc.descent import simulate as sim
-    from lunarmc.mc.runner import Scenario
-
-    t0 = time.perf_counter()
-    dmc.cached_setup(cfg, terrain=_small_terrain() if quick else "auto")
-    setup_s = time.perf_counter() - t0
-    sc = Scenario("bench", "descent", n_runs, "random", "perfect", 1, (), 64, 3.0, 0)
-    ctx = dmc.prepare(cfg, sc)
-    setup = ctx.setup
-    t0 = time.perf_counter()
-    items = _items(ctx.sources, n_runs, int(cfg["study"]["seed"]), sc.key)
-    sampling_s = time.perf_counter() - t0
-    _STATE.update(descent_ctx=ctx, descent_mod=dmc)
-    _run_items("descent", _items(ctx.sources, 2, 1, "descent/warmup", offset=10**6))       # warm-up
-    kern = _common.time_call(lambda: sim.simulate(setup, record=False), repeats=1 if quick else 5)
-    from lunarmc.descent.live import DescentObserver
-
-    obs = DescentObserver()  # no-op: the cost of stepping the kernel from Python (record --connect)
-    sim.simulate(setup, record=False, observer=obs)
-    step = _common.time_call(lambda: sim.simulate(setup, record=False, observer=obs), repeats=1 if quick else 5)
-    one = _one_core("descent", items)
-    one["runs_per_second_with_sampling"] = one["runs"] / (one["seconds"] + sampling_s)
-    allc = _all_cores("descent", items, workers, one["runs_per_second"])
-    terr = setup.terrain
-    return {
-        "available": True, "config": str(CONFIG.relative_to(ROOT)), "navigation": "perfect",
-        "truth_model": _truth_summary(setup.models["truth"]),
-        "onboard_gravity_degree": int(setup.models["onboard"].get("gravity", {}).get("degree", 0)),
-        "terrain": {"coarse_px": list(terr.coarse.shape), "fine_px": list(terr.fine.shape)} if terr else None,
-        "setup_s": setup_s, "prepare_s": ctx.prepare_s, "sampling_s": sampling_s,
-        "kernel_nominal_s": kern["best_s"], "nominal_status": kern["result"].status,
-        "stepwise_nominal_s": step["best_s"], "stepwise_over_kernel": step["best_s"] / kern["best_s"],
-        "one_core": one, "all_cores": allc,
-        "target_runs_per_second_one_core": DESCENT_TARGET,
-        "meets_target": one["runs_per_second"] >= DESCENT_TARGET,
-    }
-
-
-def bench_rendezvous(cfg, n_runs: int, n_filter: int, workers: int) -> dict:
-    try:
-        rmc = importlib.import_module("lunarmc.rendezvous.montecarlo")
-    except Exception as exc:  # absent or broken: say so
-        return {"available": False, "reason": f"lunarmc.rendezvous.montecarlo not available ({type(exc).__name__}: {exc})",
-                "target_runs_per_second_one_core": RENDEZVOUS_TARGET, "meets_target": None}
-    from lunarmc.mc.runner import Scenario
-
-    out = {"available": True, "config": str(CONFIG.relative_to(ROOT)),
-           "target_runs_per_second_one_core": RENDEZVOUS_TARGET}
-    for nav, n in (("perfect", n_runs), ("filter", n_filter)):
-        sc = Scenario(f"bench_{nav}", "rendezvous", n, "random", nav, 1, (), 64, 3.0, 0)
-        t0 = time.perf_counter()
-        ctx = rmc.prepare(cfg, sc)
-        prep = time.perf_counter() - t0
-        srcs = rmc.sources(cfg)
-        items = _items(srcs, n, int(cfg["study"]["seed"]), sc.key)
-        _STATE.update(rendezvous_ctx=ctx, rendezvous_mod=rmc)
-        _run_items("rendezvous", _items(srcs, 1, 1, "rendezvous/warmup", offset=10**6))
-        one = _one_core("rendezvous", items)
-        allc = _all_cores("rendezvous", items, workers, one["runs_per_second"])
-        out[nav] = {"prepare_s": prep, "one_core": one, "all_cores": allc}
-    out["one_core"] = out["perfect"]["one_core"]
-    out["all_cores"] = out["perfect"]["all_cores"]
-    out["meets_target"] = min(out["perfect"]["one_core"]["runs_per_second"],
-                              out["filter"]["one_core"]["runs_per_second"]) >= RENDEZVOUS_TARGET
+def _case_summary(name: str, res: dict) -> dict:
+    d = res["default"]
+    b = res.get("baseline")
+    out = {"scenario": SCENARIOS[name], "runs": d["runs"],
+           "ok_runs_per_second": {k: v["ok_runs_per_second"] for k, v in res.items()},
+           "ok": {k: v["ok"] for k, v in res.items()}, "statuses": {k: v["statuses"] for k, v in res.items()},
+           "seconds": {k: v["seconds"] for k, v in res.items()},
+           "target_ok_runs_per_second": TARGETS[name],
+           "meets_target": d["ok_runs_per_second"] >= TARGETS[name]}
+    if b is not None and b["ok_runs_per_second"] > 0:
+        out["speedup"] = d["ok_runs_per_second"] / b["ok_runs_per_second"]
+        out["speedup_exact"] = res["exact"]["ok_runs_per_second"] / b["ok_runs_per_second"]
+    out["gates"] = gates(name, res)
+    out["gates_ok"] = all(v["ok"] for v in out["gates"].values())
     return out
 
 
 def main(argv=None) -> int:
     ap = _common.base_parser(__doc__.split("\n\n")[0])
-    ap.add_argument("--runs", type=int, default=None, help="descent runs timed (default 400, --quick 6)")
-    ap.add_argument("--rendezvous-runs", type=int, default=None,
-                    help="rendezvous runs per navigation mode (default 40 perfect / 10 filter, --quick 2 / 1)")
-    ap.add_argument("--workers", type=int, default=None, help="processes of the all-cores case (default: cpu count)")
+    ap.add_argument("--descent-runs", type=int, default=None, help="perfect-navigation descents (200; --quick 30)")
+    ap.add_argument("--filter-runs", type=int, default=None, help="filter descents (100; --quick 6)")
+    ap.add_argument("--rendezvous-runs", type=int, default=None, help="rendezvous runs (40; --quick 3)")
+    ap.add_argument("--baseline", default=BASELINE_REV, help=f"git revision of the baseline (default {BASELINE_REV})")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the baseline (no speedup, no identity gate)")
     args = ap.parse_args(argv)
-    from lunarmc.config import load_config
-
     quick = bool(args.quick)
-    workers = max(1, int(args.workers or os.cpu_count() or 1))
-    n_d = int(args.runs or (6 if quick else 400))
-    n_r = int(args.rendezvous_runs or (2 if quick else 40))
-    n_rf = max(1, n_r // 4) if args.rendezvous_runs else (1 if quick else 10)
-    n_d = max(n_d, workers)
-    n_r = max(n_r, workers)
-    n_rf = max(n_rf, workers)
-    cfg = load_config(CONFIG)
+    n_p = int(args.descent_runs or (30 if quick else 200))
+    n_f = int(args.filter_runs or (6 if quick else 100))
+    n_r = int(args.rendezvous_runs or (3 if quick else 40))
     t_start = time.perf_counter()
-    d = bench_descent(cfg, n_d, workers, quick)
-    r = bench_rendezvous(cfg, n_r, n_rf, workers)
-    data = {"benchmark": "montecarlo", "quick": quick, "descent": d, "rendezvous": r,
+    trees = {"exact": ROOT, "default": ROOT}
+    if not args.no_baseline:
+        trees = {"baseline": baseline_tree(args.baseline), **trees}
+    over = {"baseline": [], "exact": ["descent.truth_gravity_table.enabled=false"], "default": []}
+    descent_cases = [{"scenario": SCENARIOS["descent_perfect"], "runs": n_p},
+                     {"scenario": SCENARIOS["descent_filter"], "runs": n_f}]
+    rdv_cases = [{"scenario": SCENARIOS["rendezvous_replan"], "runs": n_r}]
+    results = {"descent_perfect": {}, "descent_filter": {}, "rendezvous_replan": {}}
+    walls = {}
+    files = {}
+    for version, tree in trees.items():
+        print(f"== descent, {version} ({tree})", flush=True)
+        w = run_worker(tree, descent_cases, over[version], quick, f"descent/{version}")
+        walls[f"descent/{version}"] = w["wall_s"]
+        files[version] = {"path": w["truth_gravity_file"], "found": w["truth_gravity_file_found"]}
+        results["descent_perfect"][version], results["descent_filter"][version] = w["cases"]
+        if version == "exact":
+            continue  # the rendezvous has no table: 'default' is the exact model
+        print(f"== rendezvous, {version}", flush=True)
+        w = run_worker(tree, rdv_cases, over[version], quick, f"rendezvous/{version}")
+        walls[f"rendezvous/{version}"] = w["wall_s"]
+        results["rendezvous_replan"][version] = w["cases"][0]
+    results["rendezvous_replan"]["exact"] = results["rendezvous_replan"]["default"]
+    summary = {k: _case_summary(k, v) for k, v in results.items()}
+    ok = all(s["gates_ok"] for s in summary.values())
+    rows = []
+    for k, s in summary.items():
+        r = s["ok_runs_per_second"]
+        rows.append([k, s["runs"], r.get("baseline"), r["exact"], r["default"], s.get("speedup"),
+                     s["target_ok_runs_per_second"], s["meets_target"], "ok" if s["gates_ok"] else "FAILED"])
+    print(_common.fmt_table(rows, ["case", "runs", "baseline ok/s", "exact ok/s", "default ok/s", "speedup",
+                                   "target", "meets", "gates"]))
+    for k, s in summary.items():
+        for gname, gv in s["gates"].items():
+            if not gv["ok"]:
+                print(f"GATE FAILED: {k} {gname}: {json.dumps(gv)[:2000]}", file=sys.stderr)
+    data = {"benchmark": "montecarlo", "quick": quick, "config": CONFIG,
+            "baseline_rev": None if args.no_baseline else args.baseline, "cases": summary,
+            "gates_ok": ok, "raw": {k: {v: {kk: vv for kk, vv in r.items() if kk not in ("metrics", "status_by_run")}
+                                         for v, r in res.items()} for k, res in results.items()},
+            "truth_gravity_file": files,
             "machine": _common.machine_info(),
-            "settings": {"descent_runs": n_d, "rendezvous_runs": n_r, "rendezvous_filter_runs": n_rf,
-                         "workers": workers, "wall_s": time.perf_counter() - t_start}}
-    rows = [["descent", "perfect", d["one_core"]["runs_per_second"], d["all_cores"]["runs_per_second"],
-             d["all_cores"]["speedup"], DESCENT_TARGET, d["meets_target"]]]
-    if r["available"]:
-        for nav in ("perfect", "filter"):
-            rows.append(["rendezvous", nav, r[nav]["one_core"]["runs_per_second"],
-                         r[nav]["all_cores"]["runs_per_second"], r[nav]["all_cores"]["speedup"],
-                         RENDEZVOUS_TARGET, r[nav]["one_core"]["runs_per_second"] >= RENDEZVOUS_TARGET])
-    else:
-        rows.append(["rendezvous", "-", None, None, None, RENDEZVOUS_TARGET, r["reason"]])
-    print(_common.fmt_table(rows, ["mission", "navigation", "runs/s 1 core", f"runs/s {workers} proc",
-                                   "speedup", "target 1 core", "meets"]))
+            "settings": {"descent_runs": n_p, "filter_runs": n_f, "rendezvous_runs": n_r, "worker_wall_s": walls,
+                         "wall_s": time.perf_counter() - t_start}}
     if args.json:
         _common.write_json(args.json, data)
-    return 0
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
