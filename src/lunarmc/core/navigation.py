@@ -65,6 +65,7 @@ import math
 import numpy as np
 
 from lunarmc.core._jit import njit
+from lunarmc.core import descent as _kd
 from lunarmc.core.descent import (G_E, G_N, G_SITE, G_U, G_W, mci_to_pa_pos, pa_to_mci_dir)
 from lunarmc.core.forces import accel_mci, accel_mci_grad
 from lunarmc.core.integrators import rk4_combine, rk4_stage
@@ -152,6 +153,104 @@ def thrust_increments(tx, ty, tz, mdot, m0, dt):
     kv = dt / m0 * sv
     kr = dt * dt / m0 * sr
     return tx * kv, ty * kv, tz * kv, tx * kr, ty * kr, tz * kr
+
+
+# ================================================================= filter loop cycle
+#: accelerometer error parameters of :func:`filter_cycle` (float64[N_ACC])
+A_SCALE = 0       #: scale-factor error (measured = (1 + s) true)
+A_BIAS = 1        #: (3) bias, MCI, m/s^2
+A_QPSD = 4        #: white-noise PSD of the truth sensor, m^2/s^3
+N_ACC = 5
+
+#: integer outputs of :func:`filter_cycle` (int64[N_CYC])
+C_KIND = 0        #: event kind of the step (``EVK_*``)
+C_GST = 1         #: guidance status (``ST_*``)
+C_STEPPED = 2     #: 1: engine, truth and prediction done (0: guidance failure, stopped)
+C_RECORDED = 3    #: 1: a trajectory row was written at ``rec[krow]``
+C_HIT = 4         #: 1: the phase-ending event was reached in the step
+N_CYC = 5
+
+
+@njit
+def filter_cycle(phase, t, xf, y, est, gp, gs, cmd, scratch, tp, noise, applied, rec, krow, rec_now, tel,
+                 off, fa, work, yn, acc, w, dv, dr, fa_on, work_on, qp, x_next, phi, Q, status_ok, iout, gt=None):
+    """One guidance cycle of the filter loop up to the filter's prediction, in one call.
+
+    The same operations, in the same order, as the Python loop of
+    :func:`lunarmc.navigation.descent.simulate_filtered` does with separate kernel calls:
+    estimate ``est = (xf[:6], y[6])`` -> :func:`~lunarmc.core.descent.guidance_step` -> (stop
+    here when the guidance
+    failed and the run was still ok) -> :func:`~lunarmc.core.descent.engine_apply` ->
+    trajectory row (when ``rec_now``) -> :func:`~lunarmc.core.descent.advance` of the truth ->
+    accelerometer increments (:func:`thrust_increments` with scale, bias and white noise,
+    as :func:`lunarmc.navigation.sensors.accelerometer_increments`) -> :func:`nav_predict`
+    into ``x_next``, ``phi``, ``Q`` (the caller hands them to filterpy's ``predict``).
+
+    Parameters
+    ----------
+    xf : float64[N_X]
+        Filter state (its ``[:6]`` is the estimate the guidance sees).
+    y, yn : float64[7]
+        Truth state (updated in place to the step's end) and scratch.
+    est : float64[7]
+        Output: the estimate the guidance was given.
+    noise : float
+        Thrust noise draw of the cycle. ``w`` float64[>= 6]: the cycle's standard normal
+        draws (``w[0:6]`` the accelerometer's).
+    acc : float64[N_ACC]
+        Accelerometer errors (``A_*``).
+    status_ok : bool
+        The run has not failed yet (a guidance failure then stops the cycle).
+    iout : int64[N_CYC]
+        Integer outputs (``C_*``).
+
+    Returns
+    -------
+    (dt, mdot, dtt, m0) : floats
+        Commanded step, true mass flow, step taken (s) and the mass at the step start (kg).
+    """
+    for i in range(6):
+        est[i] = xf[i]
+    est[6] = y[6]
+    dt, kind, gst = _kd.guidance_step(phase, t, est, gp, gs, cmd, scratch)
+    iout[C_KIND] = kind
+    iout[C_GST] = gst
+    iout[C_STEPPED] = 0
+    iout[C_RECORDED] = 0
+    iout[C_HIT] = 0
+    if gst != _kd.ST_OK and status_ok and gst == _kd.ST_GUIDANCE:
+        return dt, 0.0, 0.0, y[6]
+    if not (dt > 0.0):
+        dt = 1e-3
+    m0 = y[6]
+    mdot = _kd.engine_apply(cmd, dt, gp, tp, gs, noise, applied)
+    if rec_now:
+        _kd._record(rec, krow, t, tel, y, applied, phase, mdot)
+        iout[C_RECORDED] = 1
+    for i in range(6):
+        off[i] = est[i] - y[i]
+    dtt, hit = _kd.advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn, gt)
+    for i in range(7):
+        y[i] = yn[i]
+    iout[C_STEPPED] = 1
+    iout[C_HIT] = 1 if hit else 0
+    dvx, dvy, dvz, drx, dry, drz = thrust_increments(applied[0], applied[1], applied[2], mdot, m0, dtt)
+    k = 1.0 + acc[A_SCALE]
+    bx = acc[A_BIAS]
+    by = acc[A_BIAS + 1]
+    bz = acc[A_BIAS + 2]
+    q = acc[A_QPSD]
+    h = 0.5 * dtt * dtt
+    sv = math.sqrt(q * dtt)
+    sr = math.sqrt(q * math.pow(dtt, 3.0) / 12.0)
+    dv[0] = k * dvx + bx * dtt + sv * w[0]
+    dv[1] = k * dvy + by * dtt + sv * w[1]
+    dv[2] = k * dvz + bz * dtt + sv * w[2]
+    dr[0] = k * drx + bx * h + 0.5 * dtt * sv * w[0] + sr * w[3]
+    dr[1] = k * dry + by * h + 0.5 * dtt * sv * w[1] + sr * w[4]
+    dr[2] = k * drz + bz * h + 0.5 * dtt * sv * w[2] + sr * w[5]
+    nav_predict(t, dtt, xf, dv, dr, m0, fa_on, work_on, qp, x_next, phi, Q)
+    return dt, mdot, dtt, m0
 
 
 # ========================================================================= prediction

@@ -91,7 +91,7 @@ from lunarmc.core import descent as kd
 from lunarmc.core import navigation as kn
 from lunarmc.errors import ConfigError, InputError
 from lunarmc.navigation.sensors import (SPEC_SIGMAS, OnboardTerrain, SensorConfig, SensorErrors,
-                                        accelerometer_increments, altimeter_measure,
+                                        altimeter_measure,
                                         pack_terrain, position_fix_measure, velocimeter_measure,
                                         with_fine_dem)
 
@@ -566,10 +566,22 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
         return kf.y, kf.S
 
     _nav_row(np.nan, np.nan, np.nan, 0.0, 0.0, np.nan)
+    acc = np.array([float(err.accel_scale), *np.asarray(err.accel_bias_mps2, dtype=np.float64).reshape(3),
+                    float(q_true)])
+    iout = np.zeros(kn.N_CYC, dtype=np.int64)
+    gt_args = () if gravity_table is None else (gravity_table,)
     while True:
-        est[:6] = kf.x[:6]
-        est[6] = y[6]
-        dt, kind, gst = kd.guidance_step(phase, t, est, gp, gs, cmd, scratch)
+        if kw >= block.shape[0]:
+            block = rng.standard_normal((512, NW))
+            kw = 0
+        w = block[kw]
+        # guidance on the estimate, engine, trajectory row, truth step, accelerometer and the
+        # strapdown prediction: one kernel call (kn.filter_cycle), then filterpy's predict
+        dt, mdot, dtt, m0 = kn.filter_cycle(phase, t, kf.x, y, est, gp, gs, cmd, scratch, tp, tn[kcyc % nthr],
+                                            applied, rec, krow, force_rec or nstep % rec_every == 0, tel, off,
+                                            fa, work, yn, acc, w, dv, dr, ctx.fa_on, ctx.work_on, qp, kf.x_next,
+                                            phi, Q, status == kd.ST_OK, iout, *gt_args)
+        gst = int(iout[kn.C_GST])
         if phase == kd.PH_BRAKING and gs[kd.GS_NPC_RES] > npc_maxres and gs[kd.GS_NPC_MODE] != 3.0:
             npc_maxres = gs[kd.GS_NPC_RES]
         if gst != kd.ST_OK and status == kd.ST_OK:
@@ -577,33 +589,15 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
             fail_phase = phase
             if gst == kd.ST_GUIDANCE:
                 break
-        if not (dt > 0.0):
-            dt = 1e-3
-        noise = tn[kcyc % nthr]
-        m0 = y[6]
-        mdot = kd.engine_apply(cmd, dt, gp, tp, gs, noise, applied)
         kcyc += 1
-        if force_rec or nstep % rec_every == 0:
-            kd._record(rec, krow, t, tel, y, applied, phase, mdot)
+        if iout[kn.C_RECORDED]:
             krow += 1
             force_rec = False
             if observer is not None and krow <= nmax:
                 observer.rows(rec[krow - 1:krow].copy(), gs)
-        for i in range(6):
-            off[i] = est[i] - y[i]
-        if gravity_table is None:
-            dtt, hit = kd.advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn)
-        else:
-            dtt, hit = kd.advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn, gravity_table)
+        hit = bool(iout[kn.C_HIT])
         nstep += 1
-        if kw >= block.shape[0]:
-            block = rng.standard_normal((512, NW))
-            kw = 0
-        w = block[kw]
         kw += 1
-        # accelerometer and prediction over the step actually taken
-        accelerometer_increments(applied, mdot, m0, dtt, err, q_true, w, dv, dr)
-        kn.nav_predict(t, dtt, kf.x, dv, dr, m0, ctx.fa_on, ctx.work_on, qp, kf.x_next, phi, Q)
         kf.F = phi
         kf.Q = Q
         kf.predict()
@@ -616,7 +610,6 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
             sat_p += dtt
         tel += dtt
         t = t0 + tel
-        y[:] = yn
         if not math.isfinite(y[0] + y[3] + y[6] + kf.x[0] + kf.x[3]):
             status = kd.ST_NUMERICAL
             fail_phase = phase
