@@ -7,9 +7,15 @@ Cases (one core: the loop is single-threaded Python + numba kernels + filterpy):
   SRP, DE421 rotation; degree-8 onboard model), no terrain;
 * ``filter_default_terrain``: the same with the synthetic DEM pair of
   :func:`lunarmc.descent.simulate.terrain_for_descent` (the altimeter ray-casts the DEMs);
+* ``filter_default_table``: ``filter_default`` with the truth SH field from the corridor
+  table (:mod:`lunarmc.descent.gravity_table`, as the Monte Carlo adapter flies it);
 * ``perfect_default``: the kernel descent (:func:`lunarmc.descent.simulate.simulate`,
   perfect navigation) on the default config, the baseline the filter loop is compared
   with (``ratio_vs_perfect``).
+
+Throughput counts successful descents only (``descents_per_second`` = runs with status ok
+/ time; ``runs_per_second`` all runs); the script exits with status 1 if a case has a
+failed run (the dispersions here are the spec's 1-sigma values: every run must land).
 
 Each filter run starts from a dispersed state (ground OD error drawn from the spec's RTN
 dispersion) with sensor biases drawn from their spec sigmas (seeded; the same draws in
@@ -73,17 +79,26 @@ def _draws(setup, n, seed):
     return out
 
 
-def _filter_case(name, setup, cfgname, terrain, n_runs, repeats):
+def _filter_case(name, setup, cfgname, terrain, n_runs, repeats, table=False):
     from lunarmc.navigation.descent import simulate_filtered
 
+    kw = {}
+    if table:
+        from lunarmc.descent.gravity_table import build_gravity_table
+        from lunarmc.descent.simulate import simulate
+        from lunarmc.core import descent as kd
+
+        rows = simulate(setup, record=True).rows
+        kw["gravity_table"] = build_gravity_table(setup.truth.force_arrays, rows[:, kd.R_T],
+                                                  rows[:, kd.R_X:kd.R_X + 3])
     draws = _draws(setup, n_runs, 11)
-    simulate_filtered(setup, rng=np.random.default_rng(0))          # warm-up
+    simulate_filtered(setup, rng=np.random.default_rng(0), **kw)          # warm-up
     status = Counter()
     calls = []
 
     def batch():
         for x0, se, sd in draws:
-            res, nav = simulate_filtered(setup, x0=x0, sensor_errors=se, rng=np.random.default_rng(sd))
+            res, nav = simulate_filtered(setup, x0=x0, sensor_errors=se, rng=np.random.default_rng(sd), **kw)
             status[res.status] += 1
             c = res.navigation["counts"]
             calls.append(c["predict"] + c["update"])
@@ -91,10 +106,14 @@ def _filter_case(name, setup, cfgname, terrain, n_runs, repeats):
 
     tm = _common.time_call(batch, repeats, warmup=0)
     per = tm["best_s"] / n_runs
+    reps = max(1, int(repeats))
+    ok_frac = status.get("ok", 0) / (n_runs * reps)
     return {"name": name, "kind": "filter", "config": cfgname, "terrain": terrain, "n_runs": n_runs,
-            "seconds_per_descent": per, "seconds_per_descent_median": tm["median_s"] / n_runs,
-            "descents_per_second": 1.0 / per, "filter_calls_per_descent": float(np.mean(calls)),
-            "status_counts": dict(status)}
+            "table": bool(table), "seconds_per_descent": per,
+            "seconds_per_descent_median": tm["median_s"] / n_runs,
+            "runs_per_second": 1.0 / per, "descents_per_second": ok_frac / per,
+            "filter_calls_per_descent": float(np.mean(calls)), "status_counts": dict(status),
+            "all_ok": ok_frac == 1.0}
 
 
 def _perfect_case(setup, cfgname, n_runs, repeats):
@@ -159,6 +178,7 @@ def main(argv=None) -> int:
     cases.append(_filter_case("filter_reference", ref, "reference_problem.yaml", False, n_runs, repeats))
     dflt = build_setup(_cfg("default.yaml"), terrain=None)
     cases.append(_filter_case("filter_default", dflt, "default.yaml", False, n_runs, repeats))
+    cases.append(_filter_case("filter_default_table", dflt, "default.yaml", False, n_runs, repeats, table=True))
     cases.append(_perfect_case(dflt, "default.yaml", n_runs, repeats))
     if not args.quick:
         terr = build_setup(_cfg("default.yaml"))
@@ -182,6 +202,11 @@ def main(argv=None) -> int:
                         "wall_s": time.perf_counter() - t0}}
     if args.json:
         _common.write_json(args.json, out)
+    bad = [c["name"] for c in cases if c["kind"] == "filter" and not c["all_ok"]]
+    if bad:
+        print("GATE FAILED: runs that did not land: " + ", ".join(f"{c['name']} {c['status_counts']}" for c in cases
+                                                             if c["name"] in bad), file=sys.stderr)
+        return 1
     return 0
 
 

@@ -425,6 +425,16 @@ def _npc_deriv(gm, T, ve, tau, p, gs, x, y, z, vx, vy, vz, m):
 
 
 @njit
+def _npc_deriv_u(gm, T, ve, ux, uy, uz, x, y, z, m):
+    """:func:`_npc_deriv` with the thrust direction given (same arithmetic): the predictor's
+    RK4 stages 2 and 3 share the direction at ``tau + dt/2``, stage 4 and the step end the
+    one at ``tau + dt``, so each is evaluated once (speed only, bit-identical)."""
+    gx, gy, gz = _pm_accel(gm, x, y, z)
+    k = T / m
+    return gx + k * ux, gy + k * uy, gz + k * uz, -T / ve
+
+
+@njit
 def _npc_events(t, gp, x, y, z, vx, vy, vz):
     """(h - h1, speed - v1/2) of a braking state: the braking ends at h1, or earlier if
     the surface speed falls to half the target (a fallback that keeps predictions of
@@ -540,17 +550,16 @@ def npc_predict(t0, x0, p, dt, gp, gs, res, buf):
         h2 = 0.5 * dt
         x, y, z, vx, vy, vz, m = xa[0], xa[1], xa[2], xa[3], xa[4], xa[5], xa[6]
         a1x, a1y, a1z, m1 = aa[0], aa[1], aa[2], md
-        a2x, a2y, a2z, m2 = _npc_deriv(gm, T, ve, tau + h2, p, gs, x + h2 * vx, y + h2 * vy,
-                                       z + h2 * vz, vx + h2 * a1x, vy + h2 * a1y,
-                                       vz + h2 * a1z, m + h2 * m1)
-        a3x, a3y, a3z, m3 = _npc_deriv(gm, T, ve, tau + h2, p, gs,
-                                       x + h2 * (vx + h2 * a1x), y + h2 * (vy + h2 * a1y),
-                                       z + h2 * (vz + h2 * a1z), vx + h2 * a2x,
-                                       vy + h2 * a2y, vz + h2 * a2z, m + h2 * m2)
-        a4x, a4y, a4z, m4 = _npc_deriv(gm, T, ve, tau + dt, p, gs,
-                                       x + dt * (vx + h2 * a2x), y + dt * (vy + h2 * a2y),
-                                       z + dt * (vz + h2 * a2z), vx + dt * a3x,
-                                       vy + dt * a3y, vz + dt * a3z, m + dt * m3)
+        uhx, uhy, uhz = npc_direction(tau + h2, p, gs)
+        a2x, a2y, a2z, m2 = _npc_deriv_u(gm, T, ve, uhx, uhy, uhz, x + h2 * vx, y + h2 * vy,
+                                         z + h2 * vz, m + h2 * m1)
+        a3x, a3y, a3z, m3 = _npc_deriv_u(gm, T, ve, uhx, uhy, uhz,
+                                         x + h2 * (vx + h2 * a1x), y + h2 * (vy + h2 * a1y),
+                                         z + h2 * (vz + h2 * a1z), m + h2 * m2)
+        udx, udy, udz = npc_direction(tau + dt, p, gs)
+        a4x, a4y, a4z, m4 = _npc_deriv_u(gm, T, ve, udx, udy, udz,
+                                         x + dt * (vx + h2 * a2x), y + dt * (vy + h2 * a2y),
+                                         z + dt * (vz + h2 * a2z), m + dt * m3)
         h6 = dt / 6.0
         xb[0] = x + dt * vx + dt * h6 * (a1x + a2x + a3x)
         xb[1] = y + dt * vy + dt * h6 * (a1y + a2y + a3y)
@@ -559,8 +568,7 @@ def npc_predict(t0, x0, p, dt, gp, gs, res, buf):
         xb[4] = vy + h6 * (a1y + 2.0 * (a2y + a3y) + a4y)
         xb[5] = vz + h6 * (a1z + 2.0 * (a2z + a3z) + a4z)
         xb[6] = m + h6 * (m1 + 2.0 * (m2 + m3) + m4)
-        bx, by, bz, mdb = _npc_deriv(gm, T, ve, tau + dt, p, gs, xb[0], xb[1], xb[2], xb[3],
-                                     xb[4], xb[5], xb[6])
+        bx, by, bz, mdb = _npc_deriv_u(gm, T, ve, udx, udy, udz, xb[0], xb[1], xb[2], xb[6])
         ab[0] = bx
         ab[1] = by
         ab[2] = bz

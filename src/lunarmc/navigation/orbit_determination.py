@@ -259,6 +259,7 @@ class _EKF(ExtendedKalmanFilter):
         self._step = float(step_s)
         self.t = 0.0
         self._t_next = 0.0
+        self._F = np.eye(dim_x)   # transition matrix buffer (filterpy only reads F)
 
     def predict_x(self, u=0):
         dt = self._t_next - self.t
@@ -266,7 +267,7 @@ class _EKF(ExtendedKalmanFilter):
         y0 = np.ascontiguousarray(self.x[:6, 0])
         y, phi = ci.rk4_propagate_stm(self.t, y0, dt / n, n, self._mass, self._fa, self._work)
         self.x[:6, 0] = y
-        F = np.eye(self.dim_x)
+        F = self._F
         F[:6, :6] = phi
         self.F = F
 
@@ -337,6 +338,8 @@ class OrbitDeterminationFilter:
         self._H = np.empty((2 * self.n_sta, n))
         self.nis = []  # (t, NIS, dof)
         self.relinearizations = 0
+        self._q_cache = {}   # (dt, q) -> process noise (filterpy only reads Q)
+        self._r_cache = {}   # stations in view -> measurement noise
         self._checkpoint()
 
     # --------------------------------------------------------------- state
@@ -378,8 +381,14 @@ class OrbitDeterminationFilter:
         return [t_end if k == n else t_start + span * k / n for k in range(1, n + 1)]
 
     def _Q(self, dt, q):
-        Q = np.zeros((self.n, self.n))
-        Q[:6, :6] = snc_q(dt, max(float(q), self.settings.process_noise_floor_m2ps3))
+        key = (float(dt), float(q))
+        Q = self._q_cache.get(key)
+        if Q is None:
+            Q = np.zeros((self.n, self.n))
+            Q[:6, :6] = snc_q(dt, max(float(q), self.settings.process_noise_floor_m2ps3))
+            if len(self._q_cache) > 256:
+                self._q_cache.clear()
+            self._q_cache[key] = Q
         return Q
 
     def predict(self, t_tdb_s: float, q_m2ps3: float) -> None:
@@ -426,7 +435,9 @@ class OrbitDeterminationFilter:
         sv = np.ascontiguousarray(st_vel_mci_mps, dtype=float)
         m = stations.shape[0]
         zz = np.asarray(z, float).reshape(-1, 1)
-        R = np.diag(np.tile(self._r_var, m))
+        R = self._r_cache.get(m)
+        if R is None:
+            R = self._r_cache[m] = np.diag(np.tile(self._r_var, m))
         cache = {}
 
         def HJ(x):
