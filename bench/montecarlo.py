@@ -32,8 +32,8 @@ Correctness gates (the script exits with status 1 if any fails; the JSON says wh
   ``default`` one too (its model is unchanged);
 * ``approximation`` (descents): the ``default`` runs have the baseline's statuses, and
   every metric of :data:`TABLE_TOLERANCES` differs from the exact one by at most its
-  tolerance (stated there: far below the Monte Carlo spread of that metric, which is
-  reported beside it);
+  tolerance (stated there, from the table's error bound; the Monte Carlo spread of the
+  metric is reported beside it);
 * ``ok_count``: the ``default`` code has as many successful runs as the baseline.
 
 Usage::
@@ -70,15 +70,17 @@ BASELINE_REV = "900e9cb"
 TARGETS = {"descent_perfect": 100.0, "descent_filter": 20.0, "rendezvous_replan": 8.0}
 SCENARIOS = {"descent_perfect": "descent_dispersed", "descent_filter": "descent_filter",
              "rendezvous_replan": "rendezvous_replan"}
-#: Largest allowed |table - exact| per metric, with the reason. The table's acceleration
-#: error is <= 1e-10 m/s^2 (tests/test_gravity_table.py): over a 550 s descent that is
-#: <= 0.5 * 1e-10 * 550^2 = 1.5e-5 m of position; the closed loop then flies it out. The
-#: tolerances are 10-100x that propagated bound and 4-6 orders below the spreads.
+#: Largest allowed |table - exact| per metric. The table's acceleration error is <= 1e-10
+#: m/s^2 (tests/test_gravity_table.py): over a 550 s descent <= 0.5 * 1e-10 * 550^2 =
+#: 1.5e-5 m of position and 5.5e-8 m/s of velocity before the closed loop flies it out.
+#: Tolerances: 1e-4 m (7x that bound), 1e-5 m/s, 1e-5 kg, 1e-4 s. For scale, the spreads
+#: over the runs (``std_over_runs`` in the JSON) are millimetres for the perfect-navigation
+#: landing point, kilograms for the fuel, ~1 s for the duration.
 TABLE_TOLERANCES = {
-    "landing_east_m": 1e-3, "landing_north_m": 1e-3, "landing_error_m": 1e-3,
-    "fuel_kg": 1e-4, "duration_s": 1e-3, "touchdown_vertical_speed_mps": 1e-4,
-    "touchdown_horizontal_speed_mps": 1e-4, "hover_position_error_m": 1e-3,
-    "braking_end_height_error_m": 1e-3, "braking_end_speed_error_mps": 1e-4,
+    "landing_east_m": 1e-4, "landing_north_m": 1e-4, "landing_error_m": 1e-4,
+    "fuel_kg": 1e-5, "duration_s": 1e-4, "touchdown_vertical_speed_mps": 1e-5,
+    "touchdown_horizontal_speed_mps": 1e-5, "hover_position_error_m": 1e-4,
+    "braking_end_height_error_m": 1e-4, "braking_end_speed_error_mps": 1e-5,
 }
 
 

@@ -138,9 +138,10 @@ def test_settings_validation():
 @pytest.mark.slow
 def test_monte_carlo_runs_with_the_table_match_the_exact_model():
     """Ten dispersed perfect-navigation descents with the table and with the exact sum: same
-    statuses, landing points within 1 mm, fuel within 1e-4 kg, touchdown speeds within
-    1e-4 m/s (the table's 1e-10 m/s^2 error propagates to <= 1.5e-5 m over 550 s; the Monte
-    Carlo spreads are metres, kilograms and 0.1 m/s)."""
+    statuses, landing points within 0.1 mm, fuel within 1e-5 kg, touchdown speeds within
+    1e-5 m/s (the table's 1e-10 m/s^2 error propagates to <= 1.5e-5 m and 5.5e-8 m/s over
+    550 s; measured on 30 runs: <= 2e-7 m, 4e-8 kg, 5e-9 m/s, against spreads of 2 mm for
+    the landing point with perfect navigation, 3.6 kg for the fuel, 0.11 m/s)."""
     from lunarmc.descent import montecarlo as dmc
     from lunarmc.mc import runner
     from lunarmc.mc.seeding import seed_sequence_from_seed
@@ -158,8 +159,8 @@ def test_monte_carlo_runs_with_the_table_match_the_exact_model():
         out[on] = dmc.run_many(ctx, items)
         dmc.clear_cache()
     assert [r["status"] for r in out[True]] == [r["status"] for r in out[False]]
-    tol = {"landing_east_m": 1e-3, "landing_north_m": 1e-3, "fuel_kg": 1e-4, "duration_s": 1e-3,
-           "touchdown_vertical_speed_mps": 1e-4, "touchdown_horizontal_speed_mps": 1e-4}
+    tol = {"landing_east_m": 1e-4, "landing_north_m": 1e-4, "fuel_kg": 1e-5, "duration_s": 1e-4,
+           "touchdown_vertical_speed_mps": 1e-5, "touchdown_horizontal_speed_mps": 1e-5}
     differs = False
     for a, b in zip(out[False], out[True]):
         for m, t in tol.items():
