@@ -1,4 +1,4 @@
-"""Worker of ``bench/montecarlo.py``: runs of one study's scenarios in THIS process, on one core.
+"""Worker of ``bench/montecarlo.py``: Monte Carlo runs of one code version, on one core.
 
 Not a benchmark itself (``run_all.py`` skips files starting with ``_``). It imports
 ``lunarmc`` from ``sys.path`` as set by the caller (``PYTHONPATH``): the working tree, or a
@@ -8,15 +8,17 @@ have (``lunarmc.mc.runner``: ``get_scenario``, ``scenario_config``, ``sample_run
 ``mission_adapter``; the adapter's ``prepare`` / ``run_many`` / ``run_one``), the way a chunk
 job (:func:`lunarmc.mc.runner.run_runs`) calls them.
 
-Usage (JSON request on stdin, JSON result on stdout)::
+Protocol: one JSON request per line on stdin, one JSON reply per line on stdout (after the
+marker ``@@``), so that the caller can interleave blocks of runs of several workers and
+machine-load changes hit every code version alike:
 
-    {"config": PATH, "overrides": ["a.b=v", ...], "quick_terrain": bool,
-     "cases": [{"scenario": NAME, "runs": N}, ...], "series_runs": 20}
-
-Per case: ``runs``, ``ok``, ``seconds`` (the runs only: the setup, ``prepare`` and a warm-up
-run are outside), ``ok_runs_per_second`` (successful runs / seconds), ``runs_per_second``,
-``hash`` (SHA-256 of every run's id, status, reason and metrics, floats by their exact
-``float.hex``), ``metrics`` (run id -> metric -> value, for comparisons) and ``statuses``.
+* ``{"cmd": "setup", "config": PATH, "overrides": [...], "quick_terrain": bool,
+  "series_runs": 20, "scenarios": [NAME, ...]}`` -> ``{"setup_s": {...}, "lunarmc": DIR,
+  "truth_gravity_file": PATH, "truth_gravity_file_found": bool}`` (setups, ``prepare`` and
+  one warm-up run per scenario: numba compiled or loaded, caches filled);
+* ``{"cmd": "run", "scenario": NAME, "ids": [...]}`` -> ``{"seconds": s, "rows": [[id,
+  status, reason, {metric: value}], ...]}`` (``seconds``: the runs only);
+* ``{"cmd": "quit"}``.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ def _small_terrain(seed: int = 3):
 def _value(v):
     if isinstance(v, bool):
         return "b1" if v else "b0"
+    if v is None:
+        return "none"
     try:
         x = float(v)
     except (TypeError, ValueError):
@@ -53,9 +57,10 @@ def _value(v):
 
 
 def run_hash(rows) -> str:
-    """SHA-256 of ``(run_id, status, reason, metrics)`` rows (metrics sorted by name)."""
+    """SHA-256 of ``(run_id, status, reason, metrics)`` rows (metrics sorted by name, floats
+    by ``float.hex``: bit for bit)."""
     h = hashlib.sha256()
-    for rid, status, reason, metrics in rows:
+    for rid, status, reason, metrics in sorted(rows, key=lambda r: int(r[0])):
         h.update(f"{rid}|{status}|{reason}|".encode())
         for k in sorted(metrics):
             h.update(f"{k}={_value(metrics[k])};".encode())
@@ -64,86 +69,85 @@ def run_hash(rows) -> str:
 
 
 def _plain(v):
+    """A metric value as JSON keeps it exactly: floats as ``float.hex`` strings."""
     if isinstance(v, bool):
         return v
     try:
-        x = float(v)
+        return float(v).hex()
     except (TypeError, ValueError):
         return None
-    return x if math.isfinite(x) else None
 
 
-def _run_case(cfg, name, n, series_runs, quick_terrain):
-    import numpy as np  # noqa: F401
-    from lunarmc.mc import runner
-    from lunarmc.mc.seeding import seed_sequence_from_seed
+class _Worker:
+    def __init__(self):
+        self.cases = {}
 
-    sc = runner.get_scenario(cfg, name)
-    scfg = runner.scenario_config(cfg, sc)
-    adapter = runner.mission_adapter(sc.mission)
-    if sc.mission == "descent":
-        from lunarmc.descent import montecarlo as dmc
+    def setup(self, req):
+        import numba
 
+        numba.set_num_threads(1)
+        from lunarmc.config import load_config, resolve_path
+        from lunarmc.mc import runner
+        from lunarmc.mc.seeding import seed_sequence_from_seed
+
+        cfg = load_config(req["config"], list(req.get("overrides") or []))
+        self.series_runs = req.get("series_runs")
+        gfile = resolve_path(cfg, (cfg.get("gravity") or {}).get("truth", {}).get("file"))
+        setup_s = {}
+        for name in req["scenarios"]:
+            t0 = time.perf_counter()
+            sc = runner.get_scenario(cfg, name)
+            scfg = runner.scenario_config(cfg, sc)
+            adapter = runner.mission_adapter(sc.mission)
+            if sc.mission == "descent":
+                from lunarmc.descent import montecarlo as dmc
+
+                dmc.cached_setup(scfg, terrain=_small_terrain() if req.get("quick_terrain") else "auto")
+            ctx = adapter.prepare(scfg, sc)
+
+            def items_of(ids, scfg=scfg, sc=sc):
+                inputs, run_sources, _ = runner.sample_runs(scfg, sc, list(ids))
+                return [(int(r["run_id"]), r, seed_sequence_from_seed(int(r["seed"])), run_sources[k])
+                        for k, r in enumerate(inputs.to_dict("records"))]
+
+            impl = adapter.impl
+            takes = adapter.has_batch and "series_runs" in inspect.signature(impl.run_many).parameters
+
+            def fly(items, adapter=adapter, impl=impl, ctx=ctx, takes=takes):
+                if adapter.has_batch:
+                    if takes:
+                        return impl.run_many(ctx, items, series_runs=self.series_runs)
+                    return impl.run_many(ctx, items)
+                return [adapter.run_one(ctx, *it) for it in items]
+
+            fly(items_of([10 ** 6]))                  # warm-up: a run outside the timed ones
+            self.cases[name] = (items_of, fly)
+            setup_s[name] = time.perf_counter() - t0
+        return {"setup_s": setup_s, "lunarmc": os.path.dirname(__import__("lunarmc").__file__),
+                "truth_gravity_file": None if gfile is None else str(gfile),
+                "truth_gravity_file_found": bool(gfile is not None and gfile.is_file())}
+
+    def run(self, req):
+        items_of, fly = self.cases[req["scenario"]]
+        items = items_of(req["ids"])          # sampling is outside the timing
         t0 = time.perf_counter()
-        dmc.cached_setup(scfg, terrain=_small_terrain() if quick_terrain else "auto")
-        setup_s = time.perf_counter() - t0
-    else:
-        setup_s = 0.0
-    t0 = time.perf_counter()
-    ctx = adapter.prepare(scfg, sc)
-    prepare_s = time.perf_counter() - t0
-
-    def items_of(ids):
-        inputs, run_sources, _ = runner.sample_runs(scfg, sc, ids)
-        return [(int(r["run_id"]), r, seed_sequence_from_seed(int(r["seed"])), run_sources[k])
-                for k, r in enumerate(inputs.to_dict("records"))]
-
-    impl = adapter.impl
-    takes = adapter.has_batch and "series_runs" in inspect.signature(impl.run_many).parameters
-
-    def fly(items):
-        if adapter.has_batch:
-            if takes:
-                return impl.run_many(ctx, items, series_runs=series_runs)
-            return impl.run_many(ctx, items)
-        return [adapter.run_one(ctx, *it) for it in items]
-
-    warm = items_of([n])                      # one run past the timed ones: numba, caches
-    fly(warm)
-    items = items_of(list(range(n)))
-    t0 = time.perf_counter()
-    res = fly(items)
-    dt = time.perf_counter() - t0
-    rows = [(it[0], r.get("status"), r.get("reason", ""), r.get("metrics") or {}) for it, r in zip(items, res)]
-    ok = sum(r[1] == "ok" for r in rows)
-    statuses = {}
-    for r in rows:
-        statuses[r[1]] = statuses.get(r[1], 0) + 1
-    return {"scenario": name, "mission": sc.mission, "navigation": sc.navigation, "runs": n, "ok": ok,
-            "seconds": dt, "ok_runs_per_second": ok / dt, "runs_per_second": n / dt, "setup_s": setup_s,
-            "prepare_s": prepare_s, "hash": run_hash(rows), "statuses": statuses,
-            "metrics": {str(r[0]): {k: _plain(v) for k, v in r[3].items()} for r in rows},
-            "status_by_run": {str(r[0]): r[1] for r in rows}}
+        res = fly(items)
+        dt = time.perf_counter() - t0
+        rows = [[it[0], r.get("status"), r.get("reason", ""), {k: _plain(v) for k, v in (r.get("metrics") or {}).items()}]
+                for it, r in zip(items, res)]
+        return {"seconds": dt, "rows": rows}
 
 
 def main() -> int:
-    req = json.loads(sys.stdin.read())
-    import numba
-
-    numba.set_num_threads(1)
-    from lunarmc.config import load_config
-
-    cfg = load_config(req["config"], list(req.get("overrides") or []))
-    from lunarmc.config import resolve_path
-
-    gfile = resolve_path(cfg, (cfg.get("gravity") or {}).get("truth", {}).get("file"))
-    out = {"lunarmc": os.path.dirname(__import__("lunarmc").__file__), "cases": [],
-           "truth_gravity_file": None if gfile is None else str(gfile),
-           "truth_gravity_file_found": bool(gfile is not None and gfile.is_file())}
-    for case in req["cases"]:
-        out["cases"].append(_run_case(cfg, case["scenario"], int(case["runs"]), req.get("series_runs"),
-                                      bool(req.get("quick_terrain"))))
-    sys.stdout.write("\n@@RESULT@@" + json.dumps(out) + "\n")
+    w = _Worker()
+    for line in sys.stdin:
+        req = json.loads(line)
+        cmd = req.get("cmd")
+        if cmd == "quit":
+            break
+        out = w.setup(req) if cmd == "setup" else w.run(req)
+        sys.stdout.write("@@" + json.dumps(out) + "\n")
+        sys.stdout.flush()
     return 0
 
 

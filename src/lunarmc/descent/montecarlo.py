@@ -21,6 +21,10 @@ One run (``run_one``)
 1. **Models**: the truth force model of the run's mismatch switches (bool input columns,
    default the source's ``enabled``). The onboard side (guidance point-mass GM, onboard
    engine model, candidate sites) is the setup's: mismatches only change the truth.
+   With ``descent.truth_gravity_table.enabled`` (default), the truth's SH field comes from
+   a table along the descent corridor (:func:`gravity_table`, built once per field and
+   setup; max 1e-10 m/s^2 from the exact degree-50 sum), the central term, point mascons
+   and every other force term exactly, and the exact sum wherever a run leaves the table.
 2. **Ignition time** ``ignition_time`` (s): the engine ignites ``dt`` late; the nominal
    ignition state is propagated along the coasting orbit by ``dt`` in the run's truth model
    (RK4, steps <= 1 s, thrust off) and the run starts at ``t0 + dt`` from that state.
