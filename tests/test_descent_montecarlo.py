@@ -356,8 +356,13 @@ def test_filter_runs_without_and_with_a_filter_module(base_cfg, terrain, monkeyp
     assert {"err_east_m", "sigma_up_m"} <= set(res["series"].columns)
     assert _same(res["metrics"], res2["metrics"])
     # the filter run flies the same truth as a perfect run with the same inputs, except for
-    # the DEM offset, which the filter handles itself (hover heights are not shifted)
-    perfect = mc.run_one(_ctx(base_cfg, terrain), *it)
+    # the DEM offset, which the filter handles itself (hover heights are not shifted); the
+    # fake filter (no gravity_table argument) flies the exact SH sum, so the perfect run does too
+    import dataclasses
+
+    pctx = _ctx(base_cfg, terrain)
+    pctx.table_settings = dataclasses.replace(pctx.table_settings, enabled=False)
+    perfect = mc.run_one(pctx, *it)
     assert res["metrics"]["braking_end_speed_error_mps"] == perfect["metrics"]["braking_end_speed_error_mps"]
 
 
@@ -374,20 +379,42 @@ def test_real_filter_module_if_present(base_cfg, terrain):
 
 # ----------------------------------------------------------------------------- benchmark
 def test_bench_quick_writes_the_json_layout(tmp_path):
+    """bench/montecarlo.py runs (without the baseline checkout, which compiles a second tree)
+    and writes its layout; its gates pass (the table runs match the exact ones)."""
     out = tmp_path / "mc.json"
-    r = subprocess.run([sys.executable, str(ROOT / "bench" / "montecarlo.py"), "--quick", "--json", str(out)],
-                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    r = subprocess.run([sys.executable, str(ROOT / "bench" / "montecarlo.py"), "--quick", "--no-baseline",
+                        "--descent-runs", "4", "--filter-runs", "2", "--rendezvous-runs", "1", "--json", str(out)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=1200)
     assert r.returncode == 0, r.stderr[-3000:]
     data = json.loads(out.read_text())
-    assert data["benchmark"] == "montecarlo" and data["quick"] is True
-    d = data["descent"]
-    for k in ("one_core", "all_cores"):
-        assert d[k]["runs"] > 0 and d[k]["runs_per_second"] > 0
-    assert d["truth_model"]["gravity_degree"] >= 50 and d["truth_model"]["srp"]
-    assert set(d["truth_model"]["third_bodies"]) == {"earth", "sun", "jupiter"}
-    rv = data["rendezvous"]
-    assert isinstance(rv["available"], bool)
-    if rv["available"]:
-        assert rv["one_core"]["runs_per_second"] > 0
-    else:
-        assert rv["reason"]
+    assert data["benchmark"] == "montecarlo" and data["quick"] is True and data["gates_ok"] is True
+    for case, n in (("descent_perfect", 4), ("descent_filter", 2), ("rendezvous_replan", 1)):
+        c = data["cases"][case]
+        assert c["runs"] == n and c["ok"]["default"] == n, c["statuses"]
+        assert c["ok_runs_per_second"]["default"] > 0 and c["target_ok_runs_per_second"] > 0
+        assert "baseline" not in c["ok_runs_per_second"]
+    assert data["cases"]["descent_perfect"]["gates"]["approximation"]["ok"]
+
+
+def test_bench_gates_fail_on_a_changed_run():
+    """The gates of bench/montecarlo.py reject a run table that differs from the baseline, a
+    lost successful run and a table run outside its tolerance."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_mc", ROOT / "bench" / "montecarlo.py")
+    bm = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bm)
+    rows = [[0, "ok", "", {"fuel_kg": (1000.0).hex(), "landing_east_m": (1.0).hex()}],
+            [1, "ok", "", {"fuel_kg": (1004.0).hex(), "landing_east_m": (1.5).hex()}]]
+    base = bm._result(rows, 1.0)
+    same = bm.gates("descent_perfect", {"baseline": base, "exact": bm._result(rows, 1.0), "default": base})
+    assert all(g["ok"] for g in same.values())
+    moved = [[0, "ok", "", {"fuel_kg": (1000.0).hex(), "landing_east_m": (1.0 + 1e-12).hex()}], rows[1]]
+    g = bm.gates("descent_perfect", {"baseline": base, "exact": bm._result(moved, 1.0), "default": base})
+    assert not g["identical"]["ok"]                      # one bit of one metric
+    far = [[0, "ok", "", {"fuel_kg": (1000.0).hex(), "landing_east_m": (1.01).hex()}], rows[1]]
+    g = bm.gates("descent_perfect", {"baseline": base, "exact": base, "default": bm._result(far, 1.0)})
+    assert not g["approximation"]["ok"] and g["identical"]["ok"]
+    lost = [rows[0], [1, "failed", "crash: x", {}]]
+    g = bm.gates("descent_perfect", {"baseline": base, "exact": base, "default": bm._result(lost, 1.0)})
+    assert not g["ok_count"]["ok"] and not g["approximation"]["ok"]

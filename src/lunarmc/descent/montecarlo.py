@@ -408,6 +408,7 @@ class DescentContext:
     filter_error: str
     prepare_s: float
     entry: _SetupEntry = field(repr=False, default=None)
+    filter_takes_table: bool = False
     rec: np.ndarray = field(repr=False, default=None)
     gs0: np.ndarray = field(repr=False, default=None)
     nav0: np.ndarray = field(repr=False, default=None)
@@ -439,6 +440,16 @@ def _filter_function():
     if fn is None:
         return None, f"{_NO_FILTER} ({_FILTER_MODULE} has no simulate_filtered)"
     return fn, ""
+
+
+def _takes_gravity_table(fn) -> bool:
+    import inspect
+
+    try:
+        ps = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+    return "gravity_table" in ps or any(p.kind == p.VAR_KEYWORD for p in ps.values())
 
 
 def _safety_settings(dem, selection) -> dict:
@@ -515,7 +526,8 @@ def prepare_context(cfg: Mapping, navigation: str = "perfect", srcs=None, terrai
                          inject_zero_thrust_run=None if inject is None else int(inject),
                          mascons_on=mascons_on, filter_fn=fn, filter_error=err, prepare_s=0.0, entry=ent,
                          rec=np.zeros((n_rec, kd.N_REC)), gs0=gs0, nav0=np.zeros((1, 7)), thr0=np.zeros(1),
-                         safety=safety, default_switches=default, table_settings=tset)
+                         safety=safety, default_switches=default, table_settings=tset,
+                         filter_takes_table=fn is not None and _takes_gravity_table(fn))
     # the setup's own truth is the default switch combination
     key = _switch_key(default)
     if key not in ent.truth:
@@ -806,7 +818,7 @@ def _fly_filter(ctx: DescentContext, spec: _RunSpec, run_ss, srcs, observer=None
     res, nav = ctx.filter_fn(ctx.setup, x0=spec.x0, t0_tdb_s=spec.t0, engine_errors=spec.engine,
                              sensor_errors=sens, rng=rng, record=True, record_every=1, force_arrays=spec.fa,
                              **({} if observer is None else {"observer": observer}),
-                             **({} if spec.gt is None else {"gravity_table": spec.gt}))
+                             **({} if spec.gt is None or not ctx.filter_takes_table else {"gravity_table": spec.gt}))
     return res, nav
 
 
