@@ -19,8 +19,8 @@ Mission adapters (``MISSIONS``) expose::
 
 A ``run_many`` that takes ``series_runs`` is told which series the chunk keeps (those of
 runs ``< series_runs`` and of failed runs, :func:`run_chunk`): it may leave ``series`` None
-for the others (building a run's series DataFrame costs more than the run itself on the
-fast descent path); every other output is the same.
+for the others (building a run's series DataFrame is ~10 % of a perfect-navigation descent);
+every other output is the same.
 """
 
 from __future__ import annotations
