@@ -32,10 +32,10 @@ Correctness gates (the script exits with status 1 if any fails; the JSON says wh
 * ``identical``: the ``exact`` runs table (every run's status, reason and metrics, floats
   bit for bit: SHA-256 of ``float.hex``) equals the baseline's, and for the rendezvous the
   ``default`` one too (its model is unchanged);
-* ``approximation`` (descents): the ``default`` runs have the baseline's statuses, and
-  every metric of :data:`TABLE_TOLERANCES` differs from the exact one by at most its
-  tolerance (stated there, from the table's error bound; the Monte Carlo spread of the
-  metric is reported beside it);
+* ``approximation`` (descents): the ``default`` runs have the ``exact`` runs' statuses, and
+  every metric of :data:`TABLE_TOLERANCES` differs from the exact one by at most
+  ``max(TABLE_TOLERANCES[m], REL_SPREAD * spread)`` (the absolute part from the table's
+  error bound, the relative part 0.1 % of the metric's spread over the runs; see there);
 * ``ok_count``: the ``default`` code has as many successful runs as the baseline.
 
 Usage::
