@@ -124,6 +124,17 @@ def test_mascons_are_evaluated_exactly(table):
     assert np.allclose(d_table, d_exact, rtol=1e-9, atol=1e-15)
 
 
+def test_table_path_knows_the_packed_force_model(def_setup):
+    """The table path adds every lunar term of forces._gravity_pa but the SH sum (today: the
+    mascons). If the packed model gains a field, flag or parameter (a new per-run gravity
+    term), the Monte Carlo adapter flies without the table; this test then fails to say that
+    core/gravity_table.gravity_pa_table must be taught the new term."""
+    fa = def_setup.truth.force_arrays
+    assert tuple(fa._fields) == kg.KNOWN_FORCE_FIELDS
+    assert fa.flags.shape[0] == kg.KNOWN_N_FLAGS == cf.N_FLAGS
+    assert fa.params.shape[0] == kg.KNOWN_N_PARAMS == cf.N_PARAMS
+
+
 def test_settings_validation():
     from lunarmc.errors import ConfigError
 

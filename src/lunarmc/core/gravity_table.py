@@ -42,6 +42,15 @@ from lunarmc.core.mascons import mascon_accel
 #: Packed table: ``meta`` float64[N_META], ``grid`` float64[nq, ns, nr, 3].
 GravityTable = collections.namedtuple("GravityTable", "meta grid")
 
+#: The packed force model this table path knows (:func:`gravity_pa_table` adds every lunar
+#: term of :func:`lunarmc.core.forces._gravity_pa` but the SH sum: today the point mascons).
+#: A force model with other fields, flags or parameters (a new per-run gravity term) is
+#: flown without the table (:func:`lunarmc.descent.montecarlo.gravity_table`) until the term
+#: is added to :func:`gravity_pa_table` and these are updated.
+KNOWN_FORCE_FIELDS = ("params", "flags", "C", "S", "sh_coef", "mascons", "eph_coef", "eph_meta")
+KNOWN_N_FLAGS = 13
+KNOWN_N_PARAMS = 20
+
 M_ON = 0        #: 1: table in use, 0: always the exact SH sum
 M_E1 = 1        #: (3) basis vector e1 (PA)
 M_E2 = 4        #: (3) e2

@@ -715,13 +715,20 @@ def gravity_table(ctx: DescentContext, fa):
 
     Runs of the same field share one table (the one-at-a-time mismatch cases switch third
     bodies and minor effects, not the field); per-run mascons are not in it (evaluated
-    exactly, :func:`lunarmc.core.gravity_table.gravity_pa_table`).
+    exactly, :func:`lunarmc.core.gravity_table.gravity_pa_table`). A force model with fields,
+    flags or parameters the table path does not know (``KNOWN_*`` of
+    :mod:`lunarmc.core.gravity_table`) gets None: a new per-run term is never dropped.
     """
     from lunarmc.descent.gravity_table import build_gravity_table, field_key
+
+    from lunarmc.core import gravity_table as kg
 
     st = ctx.table_settings
     if st is None or not st.enabled or int(fa.flags[cf.F_NMAX]) < 1:
         return None
+    if (tuple(fa._fields) != kg.KNOWN_FORCE_FIELDS or fa.flags.shape[0] != kg.KNOWN_N_FLAGS
+            or fa.params.shape[0] != kg.KNOWN_N_PARAMS):
+        return None   # a force term the table path does not know: exact (see kg.KNOWN_FORCE_FIELDS)
     ent = ctx.entry
     memo = (id(fa.C), id(fa.S), int(fa.flags[cf.F_NMAX]), int(fa.flags[cf.F_MMAX]),
             float(fa.params[cf.P_GM_MOON]), float(fa.params[cf.P_R_REF]), st)
