@@ -371,7 +371,8 @@ def _coast_estimate(x, t_start, dt, fa, work):
 def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_noise=None,
                       sensor_errors: dict | None = None, rng: np.random.Generator = None,
                       record=True, record_every=None, force_arrays=None, *,
-                      filter_cfg: FilterConfig | None = None, x0_estimate=None, observer=None):
+                      filter_cfg: FilterConfig | None = None, x0_estimate=None, observer=None,
+                      truth_substeps: int = 1):
     """Fly one closed-loop descent with the onboard EKF in the loop.
 
     Parameters
@@ -408,6 +409,9 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
         state moved to ``t0_tdb_s``.
     observer : lunarmc.descent.live.DescentObserver, optional, keyword-only
         Told of every trajectory row, phase end and navigation row as the run flies.
+    truth_substeps : int, keyword-only
+        RK4 sub-steps of the truth per guidance step (1: one step, as the Monte Carlo flies;
+        the omission ranking's 10x finer truth, :func:`lunarmc.core.replay.advance_substeps`).
 
     Returns
     -------
@@ -424,6 +428,9 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
 
     fc = filter_cfg if filter_cfg is not None else filter_config(setup.cfg)
     sc = fc.sensors
+    n_sub = int(truth_substeps)
+    if n_sub < 1:
+        raise InputError(f"simulate_filtered.truth_substeps: expected an integer >= 1, got {truth_substeps!r}")
     err = sensor_errors if isinstance(sensor_errors, SensorErrors) else SensorErrors.from_mapping(sensor_errors)
     if rng is None:
         rng = np.random.default_rng(0)
@@ -514,6 +521,9 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
     cmd = np.empty(4)
     applied = np.zeros(6)
     scratch = np.zeros(kd.N_SCRATCH)
+    sub_tmp = np.empty(7)
+    if n_sub > 1:
+        from lunarmc.core.replay import advance_substeps
     NW = 16
     block = rng.standard_normal((512, NW))
     kw = 0
@@ -587,7 +597,11 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
                 observer.rows(rec[krow - 1:krow].copy(), gs)
         for i in range(6):
             off[i] = est[i] - y[i]
-        dtt, hit = kd.advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn)
+        if n_sub == 1:
+            dtt, hit = kd.advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn)
+        else:
+            dtt, hit = advance_substeps(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn, n_sub,
+                                        sub_tmp)
         nstep += 1
         if kw >= block.shape[0]:
             block = rng.standard_normal((512, NW))

@@ -103,6 +103,7 @@ absurd re-planned delta-v).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 import time
@@ -359,6 +360,11 @@ class RendezvousContext:
     aim_pass: dict | None = None
     truth_cache: dict = field(default_factory=dict)
     prepare_s: float = 0.0
+    #: largest DOP853 step of the truth coasts, s (0: unbounded, as configured); the omission
+    #: ranking's 10x finer truth (:mod:`lunarmc.rendezvous.omission`)
+    truth_h_max_s: float = 0.0
+    #: RK4 step bound of the truth's finite burns, s (None: ``rendezvous.finite.step_s``)
+    truth_burn_step_s: float | None = None
 
     @property
     def scenario(self):
@@ -824,7 +830,8 @@ class _Run:
         t_out = np.ascontiguousarray(g.t_tdb_s[idx])
         out = np.empty((idx.size, 7))
         t, y, _, status = ci.dop853_propagate(self.t, np.ascontiguousarray(self.x), float(t_b), TRUTH_RTOL, TRUTH_ATOL,
-                                              0.0, 10_000_000, self.mass, self.fa, self.work, t_out, out, 0.0)
+                                              0.0, 10_000_000, self.mass, self.fa, self.work, t_out, out,
+                                              ctx.truth_h_max_s)
         if status < 0:
             raise IntegrationError(f"truth propagation failed at t = {t:.3f} (status {status})")
         r, v = out[:, 1:4], out[:, 4:7]
@@ -882,7 +889,7 @@ class _Run:
             return np.array(x_a, float)
         t, y, _, status = ci.dop853_propagate(float(t_a), np.ascontiguousarray(x_a, dtype=np.float64), float(t_b),
                                               TRUTH_RTOL, TRUTH_ATOL, 0.0, 10_000_000, float(mass_kg), self.fa,
-                                              self.work, np.zeros(0), np.zeros((0, 7)), 0.0)
+                                              self.work, np.zeros(0), np.zeros((0, 7)), self.ctx.truth_h_max_s)
         if status < 0:
             raise IntegrationError(f"truth propagation failed at t = {t:.3f} (status {status})")
         return np.array(y, float)
@@ -1114,6 +1121,8 @@ def _simulate(ctx, inputs, run_ss, srcs, navigation, keep_details, obs):
     run.obs = obs
     fin_mc = _finite_truth(ctx)
     fin_model = nom.scenario.finite
+    if ctx.truth_burn_step_s is not None:
+        fin_model = dataclasses.replace(fin_model, step_s=float(ctx.truth_burn_step_s))
     t_post = np.zeros(4)  # epoch of x_post_t: impulse time (impulsive) or burn end (finite)
     t_burn = np.zeros((4, 2))
     burns: list = []
