@@ -8,3 +8,6 @@ montecarlo:
     - {name: ishigami_saltelli, mission: ishigami, sampler: saltelli, saltelli_n_base: 256}
     - {name: linear_oat, mission: linear, sampler: oat, oat_k_sigma: 3.0}
     - {name: linear_mc, mission: linear, runs: 60, sampler: lhs, chunks: 2}
+# The force-model ranking by omission of the rendezvous (built-in degree-8 field, coarse replay
+# steps): exercises the omission rule, its rows in ranking.csv and the report's force-model section.
+omission: {missions: [rendezvous], rendezvous_step_s: 30.0}

@@ -182,6 +182,8 @@ def _rv_map(args, cfg):
 @command("rank", help="rank the error sources from the Monte Carlo tables; writes DIR/ranking.{parquet,csv}")
 def _rank_args(p):
     p.add_argument("--mc-dir", metavar="DIR", help="folder holding <mission>/<scenario>/runs.parquet (default results/<study>/mc)")
+    p.add_argument("--omission", nargs="*", default=[], metavar="FILE",
+                   help="omission tables (lunarmc omission) whose rows go into the ranking table")
     p.add_argument("--out", required=True, metavar="DIR")
 
 
@@ -190,10 +192,28 @@ def _rank(args, cfg):
     from lunarmc.analysis.study import run_rank
 
     mc_dir = Path(args.mc_dir) if args.mc_dir else Path(cfg["paths"]["results_dir"]) / cfg["study"]["name"] / "mc"
-    df = run_rank(cfg, mc_dir, Path(args.out))
+    df = run_rank(cfg, mc_dir, Path(args.out), omission=[Path(p) for p in args.omission])
     top = df[df["rank"] == 1] if len(df) else df
     for r in top.itertuples():
         print(f"{r.mission}/{r.scenario} {r.metric} [{r.method}]: {r.source} (index {r.index:.3g}, effect {r.effect:.3g})")
+
+
+@command("omission", help="force-model ranking by omission of one mission; writes DIR/omission_<mission>.parquet")
+def _omission_args(p):
+    p.add_argument("--mission", required=True, choices=["descent", "rendezvous"])
+    p.add_argument("--out", required=True, metavar="DIR")
+
+
+@_omission_args.register
+def _omission(args, cfg):
+    from lunarmc.analysis.omission import run_omission
+
+    df = run_omission(cfg, args.mission, Path(args.out))
+    for (method, metric), g in df.groupby(["method", "metric"], sort=False):
+        top = g[g["status"] == "computed"].sort_values("rank").head(4)
+        order = ", ".join(f"{r.source} {r.effect:.3g} {r.unit}" for r in top.itertuples())
+        print(f"{args.mission} {method} {metric}: {order}")
+    print(f"-> {Path(args.out) / f'omission_{args.mission}.parquet'}")
 
 
 @command("descent", "nominal", help="nominal six-phase descent; writes summary.json, trajectory.parquet, hazard maps")

@@ -73,7 +73,8 @@ def group_fingerprint(group):
     """Fingerprint of what the jobs of a config group read.
 
     ``verification``/``descent``/``rendezvous``: the mission's sections; ``record_<mission>``:
-    those and all of `montecarlo` (recordings re-fly scenario runs); ``scenario_<name>``: the
+    those and all of `montecarlo` (recordings re-fly scenario runs); ``omission_<mission>``: the
+    mission's sections, its error sources and `omission`; ``scenario_<name>``: the
     scenario's mission sections, the shared Monte Carlo settings, the mission's error
     sources and the scenario entry. Anything else: the whole config.
     """
@@ -81,6 +82,9 @@ def group_fingerprint(group):
         return config_fingerprint(*MISSION_SECTIONS[group])
     if group.startswith("record_") and group[7:] in MISSION_SECTIONS:
         return config_fingerprint(*MISSION_SECTIONS[group[7:]], "montecarlo")
+    if group.startswith("omission_") and group[9:] in MISSION_SECTIONS:
+        m = group[9:]
+        return config_fingerprint(*MISSION_SECTIONS[m], f"montecarlo.{m}", "omission")
     if group.startswith("scenario_") and group[9:] in SCENARIOS:
         sc = SCENARIOS[group[9:]]
         m = sc["mission"]
@@ -101,6 +105,10 @@ def scenario_config(wildcards):
 # ---- Monte Carlo scenarios (used by montecarlo.smk, ranking.smk, report.smk)
 MC = f"{RESULTS}/mc"
 SCENARIOS = {s["name"]: s for s in config["montecarlo"]["scenarios"]}
+# missions of the force-model ranking by omission (ranking.smk; `omission.missions`, default study.missions)
+from lunarmc.analysis.omission import omission_missions as _omission_missions
+
+OMISSION_MISSIONS = _omission_missions(config)
 
 
 wildcard_constraints:
@@ -158,6 +166,6 @@ def report_inputs(wildcards):
         files["map"] = f"{RESULTS}/rendezvous/map/dv_map.parquet"
     for i, name in enumerate(SCENARIOS):
         files[f"stats_{i}"] = f"{scenario_dir(name)}/statistics.csv"
-    if SCENARIOS:
+    if SCENARIOS or OMISSION_MISSIONS:
         files["ranking"] = f"{RESULTS}/ranking/ranking.csv"
     return files

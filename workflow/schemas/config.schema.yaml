@@ -240,6 +240,32 @@ properties:
               type: integer
               minimum: 0
               default: 20
+  omission:
+    description: force-model ranking by omission, open and closed loop (lunarmc.analysis.omission)
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      missions:
+        description: missions whose force ranking the workflow computes (null - the missions of study.missions)
+        type: [array, "null"]
+        items: {type: string, enum: [descent, rendezvous]}
+        uniqueItems: true
+        default: null
+      refinement:
+        description: the finer numerical reference (integrator_step, guidance_cycle) divides the steps by this
+        type: integer
+        minimum: 2
+        default: 10
+      rendezvous_step_s:
+        description: largest RK4 step of the rendezvous replay's coasts, s
+        type: number
+        exclusiveMinimum: 0
+        default: 5.0
+      closed_loop:
+        description: also the closed-loop rows (guidance, navigation and re-planning running)
+        type: boolean
+        default: true
   rendezvous:
     description: Mission B, four-impulse lunar-orbit rendezvous phasing (rendezvous.md)
     type: object

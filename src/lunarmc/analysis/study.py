@@ -8,7 +8,10 @@ Per mission, every scenario contributes what its design allows:
 * ``oat`` scenarios: one-at-a-time effects (each source at +/- k sigma, each mismatch on).
 
 The table has the columns of :data:`lunarmc.analysis.ranking.RANKING_COLUMNS` plus
-``mission`` and ``scenario``; figures (tornado plots, index bars) go next to it.
+``mission`` and ``scenario``; figures (tornado plots, index bars) go next to it. The rows of
+the force-model ranking by omission (:mod:`lunarmc.analysis.omission`, computed by
+``lunarmc omission`` per mission) are appended with their own columns (``unit``,
+``peak_accel_mps2``, ``status``, ``noise_floor``, ...; empty on the other rows).
 """
 
 from __future__ import annotations
@@ -81,8 +84,9 @@ def rank_scenario(cfg: Mapping, sc, runs: pd.DataFrame, fig_dir: Path | None = N
     return out
 
 
-def run_rank(cfg: Mapping, mc_dir: Path, out_dir: Path) -> pd.DataFrame:
-    """Rank the error sources of every scenario from ``mc_dir/<mission>/<scenario>/runs.parquet``."""
+def run_rank(cfg: Mapping, mc_dir: Path, out_dir: Path, omission=()) -> pd.DataFrame:
+    """Rank the error sources of every scenario from ``mc_dir/<mission>/<scenario>/runs.parquet``;
+    append the rows of the omission tables ``omission`` (paths, :func:`force_model_rows`)."""
     from lunarmc import tables
     from lunarmc.mc.runner import scenarios
 
@@ -98,9 +102,9 @@ def run_rank(cfg: Mapping, mc_dir: Path, out_dir: Path) -> pd.DataFrame:
         r = rank_scenario(cfg, sc, runs, fig_dir)
         if len(r):
             parts.append(r)
-    bounds = minor_effect_rows(cfg, Path(mc_dir).parent)
-    if len(bounds):
-        parts.append(bounds)
+    forces = force_model_rows(omission)
+    if len(forces):
+        parts.append(forces)
     df = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(
         columns=["mission", "scenario", "source", "group", "metric", "effect", "index", "index_lower",
                  "index_upper", "interval", "rank", "method"])
@@ -110,19 +114,11 @@ def run_rank(cfg: Mapping, mc_dir: Path, out_dir: Path) -> pd.DataFrame:
     return df
 
 
-def minor_effect_rows(cfg: Mapping, results_dir: Path) -> pd.DataFrame:
-    """Ranking rows (method ``stm_bound``) bounding the minor effects for each mission run."""
-    from lunarmc.analysis import ranking
-    from lunarmc.analysis.minor_effects import minor_effect_table
+def force_model_rows(paths) -> pd.DataFrame:
+    """The force-model ranking by omission (methods ``omission_open_loop`` / ``omission_closed_loop``):
+    the tables ``lunarmc omission`` wrote (``omission_<mission>.parquet``), concatenated
+    (:func:`lunarmc.analysis.omission.read_omission`); empty for no paths."""
+    from lunarmc.analysis.omission import COLUMNS, read_omission
 
-    tab = minor_effect_table(cfg, results_dir)
-    if not len(tab):
-        return pd.DataFrame()
-    parts = []
-    for mission, g in tab.groupby("mission"):
-        r = ranking.ranking_table(bounds=g[["source", "group", "metric", "bound"]].to_dict("records"),
-                                  metric_units={m: "m" for m in g["metric"]})
-        r.insert(0, "scenario", "nominal")
-        r.insert(0, "mission", mission)
-        parts.append(r)
-    return pd.concat(parts, ignore_index=True)
+    parts = [read_omission(p) for p in paths]
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=COLUMNS)
