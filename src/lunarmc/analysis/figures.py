@@ -22,7 +22,7 @@ from typing import Mapping
 import numpy as np
 import pandas as pd
 
-__all__ = ["FORMATS", "tornado_plot", "index_bars", "histogram_cdf", "scatter_ellipse", "hillshade"]
+__all__ = ["FORMATS", "tornado_plot", "index_bars", "omission_bars", "histogram_cdf", "scatter_ellipse", "hillshade"]
 
 #: File extensions accepted for figures.
 FORMATS = (".png", ".svg", ".pdf")
@@ -181,6 +181,77 @@ def index_bars(sobol_df: pd.DataFrame, metric: str, path, top: int = 20, title: 
     ax.set_title(title or f"sensitivity of {metric}{ctxt}")
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8)
+    return _save(fig, p)
+
+
+def omission_bars(df: pd.DataFrame, panels, path, title: str | None = None) -> Path:
+    """Log-scale bar chart of a force-model ranking by omission (one mission).
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Omission rows (:data:`lunarmc.analysis.omission.COLUMNS`) of one mission.
+    panels : sequence of (method, metric)
+        One panel each: ``|effect|`` per source, log scale, in the metric's unit; the
+        sources are in the order of the first panel's effects, and a last panel shows the
+        peak acceleration of each term along the nominal trajectory (m/s^2). Rows that are
+        not computed, or zero, are drawn as an empty bar with their status.
+    path : path-like
+        Output file.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    p = _check_path(path)
+    panels = [tuple(x) for x in panels]
+    if not panels:
+        raise ValueError("omission_bars: no panels")
+    first = df[(df["method"] == panels[0][0]) & (df["metric"] == panels[0][1])]
+    if first.empty:
+        raise ValueError(f"omission_bars: no rows for {panels[0]}")
+    order = first.assign(_a=first["effect"].abs()).sort_values("_a", ascending=False, na_position="last")
+    names = order["source"].astype(str).tolist()
+    peaks = order.set_index("source")["peak_accel_mps2"]
+    n_pan = len(panels) + (1 if np.isfinite(peaks.to_numpy(dtype=float)).any() else 0)
+    fig = _figure((3.6 * n_pan + 1.6, 0.36 * len(names) + 1.6))
+    axes = fig.subplots(1, n_pan, sharey=True, squeeze=False)[0]
+    y = np.arange(len(names))
+    for ax, (method, metric) in zip(axes, panels):
+        g = df[(df["method"] == method) & (df["metric"] == metric)].set_index("source")
+        unit = str(g["unit"].dropna().iloc[0]) if len(g) and g["unit"].notna().any() else ""
+        vals = np.array([abs(float(g.at[nm, "effect"])) if nm in g.index else np.nan for nm in names])
+        ok = np.isfinite(vals) & (vals > 0)
+        lo = vals[ok].min() / 3.0 if ok.any() else 1e-12
+        colours = np.where(order["group"].to_numpy()[ok] == "numerics", "tab:grey", "tab:blue")
+        ax.barh(y[ok], vals[ok] - lo, left=lo, color=colours)  # log axis: bars from a common base
+        for i in np.nonzero(~ok)[0]:
+            st = str(g.at[names[i], "status"]) if names[i] in g.index else "absent"
+            ax.text(lo, y[i], " 0" if st == "computed" else f" {st}", va="center", fontsize=7, color="0.4")
+        if "noise_floor" in g.columns:
+            fl = np.array([float(g.at[nm, "noise_floor"]) if nm in g.index else np.nan for nm in names])
+            m = np.isfinite(fl) & (fl > 0)
+            ax.plot(fl[m], y[m], "|", color="tab:red", ms=10, label="noise floor")
+            if m.any():
+                ax.legend(fontsize=7, loc="lower right")
+        ax.set_xscale("log")
+        ax.set_xlabel(f"|effect| {_unit_label(unit)}".strip())
+        ax.set_title(f"{method.replace('omission_', '').replace('_', ' ')}: {metric}", fontsize=9)
+        ax.grid(axis="x", alpha=0.3, which="both")
+    if n_pan > len(panels):
+        ax = axes[-1]
+        pv = peaks.reindex(names).to_numpy(dtype=float)
+        m = np.isfinite(pv) & (pv > 0)
+        base = pv[m].min() / 3.0
+        ax.barh(y[m], pv[m] - base, left=base, color="tab:orange")
+        ax.set_xscale("log")
+        ax.set_xlabel("peak acceleration [m/s^2]")
+        ax.set_title("peak along the nominal (third bodies: tidal)", fontsize=9)
+        ax.grid(axis="x", alpha=0.3, which="both")
+    axes[0].set_yticks(y, names, fontsize=8)
+    axes[0].invert_yaxis()
+    if title:
+        fig.suptitle(title, fontsize=10)
     return _save(fig, p)
 
 

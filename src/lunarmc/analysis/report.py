@@ -1180,6 +1180,126 @@ def _section_ranking(doc: _Doc, results_dir: Path, data: list[_ScenarioData]):
         doc.figure(dst, f"{kind}: {f.stem}", "ranking")
 
 
+#: Metrics of the force-model table per mission: (method, metric) columns, the first the ordering one.
+FORCE_MODEL_COLUMNS = {
+    "descent": (("omission_open_loop", "touchdown_shift_m"), ("omission_open_loop", "braking_end_position_m"),
+                ("omission_closed_loop", "landing_error_m"), ("omission_closed_loop", "touchdown_vertical_speed_mps"),
+                ("omission_closed_loop", "fuel_kg")),
+    "rendezvous": (("omission_open_loop", "aim_miss_m"), ("omission_open_loop", "aim_along_m"),
+                   ("omission_closed_loop", "aim_miss_m"), ("omission_closed_loop", "total_dv_mps")),
+}
+
+
+def _effect_cell(r: Mapping) -> str:
+    """An omission effect to the digits its noise floor leaves (3 at most; ``< floor`` below it)."""
+    st = str(r.get("status", "computed"))
+    if st != "computed":
+        return st.replace("_", " ")
+    e = float(r.get("effect", NAN))
+    if not math.isfinite(e):
+        return "n/a"
+    if e == 0.0:  # two identical runs: the onboard model has the term
+        return "0 (onboard has it)" if "identical" in str(r.get("note", "")) else "0"
+    fl = float(r.get("noise_floor", NAN)) if _isnum(r.get("noise_floor")) else NAN
+    if math.isfinite(fl) and fl > 0.0:
+        if abs(e) <= fl:
+            return f"< {_fmt(fl, 1)} (floor)"
+        return _fmt(e, int(max(1, min(3, math.floor(math.log10(abs(e) / fl))))))
+    return _fmt(e, 3)
+
+
+def _order_sentence(t: pd.DataFrame, method: str, metric: str) -> str:
+    """Compare the order of |effect| with the order of the peak accelerations (perturbations only)."""
+    from scipy.stats import spearmanr
+
+    g = t[(t["method"] == method) & (t["metric"] == metric) & (t["status"] == "computed")
+          & t["peak_accel_mps2"].notna() & (t["group"] != "numerics")]
+    g = g[np.isfinite(g["effect"].astype(float)) & (g["peak_accel_mps2"].astype(float) > 0)]
+    if len(g) < 3:
+        return ""
+    eff = g["effect"].abs().astype(float).to_numpy()
+    acc = g["peak_accel_mps2"].astype(float).to_numpy()
+    rho = float(spearmanr(eff, acc).statistic)
+    r_e = pd.Series(eff, index=g["source"]).rank(ascending=False, method="min")
+    r_a = pd.Series(acc, index=g["source"]).rank(ascending=False, method="min")
+    moved = [f"`{s}` (peak acceleration rank {int(r_a[s])}, effect rank {int(r_e[s])})" for s in g["source"]
+             if r_a[s] != r_e[s]]
+    head = (f"By peak acceleration along the nominal (third bodies by their tidal term, direct minus indirect, "
+            f"the part that acts on a Moon-centred trajectory) the order is "
+            f"{', '.join(f'`{x}`' for x in r_a.sort_values(kind='stable').index)}; the {method.replace('_', ' ')} "
+            f"effect on `{metric}` orders them {', '.join(f'`{x}`' for x in r_e.sort_values(kind='stable').index)} "
+            f"(Spearman rank correlation {rho:.2f}).")
+    if not moved:
+        return head + " The two orders agree: over this trajectory the size of a term's acceleration sets its effect."
+    return (head + " They differ for " + "; ".join(moved) + ": an effect is the acceleration integrated through the "
+            "dynamics, so its direction and persistence count (an along-track or secular term accumulates "
+            "quadratically with time, a mostly radial or periodic one largely averages out), not only its peak.")
+
+
+def _section_force_model(doc: _Doc, results_dir: Path, cfg: Mapping):
+    """Subsection of the ranking: the force-model ranking by omission (its table, bar charts and
+    the comparison with the peak accelerations)."""
+    from lunarmc.analysis.figures import omission_bars
+    from lunarmc.analysis.omission import omission_missions
+
+    doc.sub("Force-model ranking by omission")
+    missions = omission_missions(cfg)
+    csv = results_dir / "ranking" / "ranking.csv"
+    r = pd.read_csv(csv) if csv.is_file() else pd.DataFrame()
+    om_rows = r[r["method"].isin(["omission_open_loop", "omission_closed_loop"])] if "method" in r else r
+    if not missions:
+        doc.p("Not computed for this study (`omission.missions` and `study.missions` are empty).")
+        return
+    doc.p("Each perturbation of the truth model left out, and the numerical error of the solution (truth "
+          "integrator and guidance cycle at their configured steps against 10x finer), measured by propagation "
+          "(rows `omission_open_loop` / `omission_closed_loop` of ranking.csv). **Open loop**: the nominal "
+          "flight's commands (descent: thrust per guidance step as flown; rendezvous: the finite burns as flown) "
+          "replayed without the term, guidance frozen: the effect on the trajectory (size of the difference). "
+          "**Closed loop**: guidance, navigation and re-planning running, metric with the onboard model as "
+          "configured minus metric with the term added to it: what the mission feels (signed; exactly 0 for a "
+          "term the onboard model has). Effects in the metric's unit, to the digits their noise floor leaves.")
+    for m in missions:
+        label = "Mission A (descent)" if m == "descent" else "Mission B (rendezvous)"
+        t = om_rows[om_rows["mission"] == m] if len(om_rows) else om_rows
+        if not len(t):
+            doc.state_missing(f"no omission rows for {label} in {csv} (run `lunarmc omission --mission {m}` "
+                              "and `lunarmc rank --omission ...`)")
+            continue
+        cols = [c for c in FORCE_MODEL_COLUMNS[m] if ((t["method"] == c[0]) & (t["metric"] == c[1])).any()]
+        if not cols:
+            doc.state_missing(f"the omission rows of {label} lack the metrics {FORCE_MODEL_COLUMNS[m]}")
+            continue
+        key = t[(t["method"] == cols[0][0]) & (t["metric"] == cols[0][1])]
+        order = key.assign(_a=key["effect"].abs()).sort_values("_a", ascending=False, na_position="last")
+        head = ["source", "group", "peak accel [m/s^2]"]
+        for meth, met in cols:
+            u = t.loc[(t["method"] == meth) & (t["metric"] == met), "unit"].dropna()
+            head.append(f"{meth.replace('omission_', '').replace('_', ' ')} `{met}` [{u.iloc[0] if len(u) else ''}]")
+        rows = []
+        for src in order["source"]:
+            rr = [_code(src), str(order.loc[order["source"] == src, "group"].iloc[0])]
+            pk = t.loc[t["source"] == src, "peak_accel_mps2"].dropna()
+            rr.append(_fmt(float(pk.iloc[0]), 2) if len(pk) else "")
+            for meth, met in cols:
+                x = t[(t["source"] == src) & (t["method"] == meth) & (t["metric"] == met)]
+                rr.append(_effect_cell(x.iloc[0].to_dict()) if len(x) else "")
+            rows.append(rr)
+        doc.p(f"{label}, sources in the order of the first column:")
+        doc.table(head, rows, csv_name=f"force_model_{m}.csv", caption=f"force-model ranking by omission, {m}")
+        notes = sorted({str(n) for n in t.get("note", pd.Series(dtype=str)).dropna() if str(n) and str(n) != "nan"})
+        if notes:
+            doc.p("Notes: " + "; ".join(notes) + ".")
+        sent = _order_sentence(t, *cols[0])
+        if sent:
+            doc.p(sent)
+        fig = doc.fig_dir / "ranking" / f"force_model_{m}.svg"
+        omission_bars(t, [c for c in cols if c[0] == "omission_open_loop"][:1]
+                      + [c for c in cols if c[0] == "omission_closed_loop"][:1], fig,
+                      title=f"{label}: force-model ranking by omission")
+        doc.figure(fig, f"force-model ranking by omission, {label}: |effect| (log scale; red ticks: noise floor) "
+                        "and peak acceleration of each term", "ranking")
+
+
 def _rank_cell(t: Mapping, unit: str) -> str:
     """``source (index [lo, hi])`` for index methods, ``source (effect unit)`` for effects."""
     idx = t.get("index")
@@ -1436,6 +1556,7 @@ def build_report(cfg: dict, results_dir: Path, out_md: Path, fig_dir: Path) -> d
     _section_statistics(doc, data, conf)
     _section_dispersions(doc, data, results_dir, conf)
     _section_ranking(doc, results_dir, data)
+    _section_force_model(doc, results_dir, cfg)
     _section_navigation(doc, results_dir, cfg, data, conf)
     _section_runs(doc, data, cfg, conf)
     _section_provenance(doc, cfg, data, cfg_hash)
