@@ -281,26 +281,6 @@ def test_oat_errors_and_failed_case():
         R.one_at_a_time(results, cases, ["w"])
 
 
-# ============================================================================ bound
-def test_stm_bound_free_space():
-    # Free space: Phi_rv(T, t) = (T - t) I. Constant |da| = a over [0, T]: exact |dr| = a T^2 / 2.
-    # With the block at each segment's start (its worst case) the bound is the upper Riemann sum
-    # a T^2 / 2 (1 + 1/k), closed form.
-    a, T = 3e-9, 600.0
-    rot = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))[0]  # norm-invariant
-    for k in (1, 10, 100):
-        t0 = np.arange(k) * T / k
-        phi = np.array([(T - t) * rot for t in t0])
-        b = R.stm_bound(phi, np.full(k, a * T / k))
-        assert b == pytest.approx(a * T**2 / 2 * (1 + 1 / k), rel=1e-12)
-        assert b >= a * T**2 / 2
-    assert R.stm_bound(np.eye(3) * 5.0, [3e-3, 0.0, 4e-3]) == pytest.approx(5.0 * 5e-3, rel=1e-15)
-    with pytest.raises(ValueError, match=">= 0"):
-        R.stm_bound(np.eye(3), -1.0)
-    with pytest.raises(ValueError, match="shape"):
-        R.stm_bound(np.eye(2), 1.0)
-
-
 # ============================================================================ table
 def test_ranking_table_and_files(tmp_path):
     srcs, cases, results = _linear_oat()
@@ -309,10 +289,9 @@ def test_ranking_table_and_files(tmp_path):
     X = pd.concat([X, _run("linear", X)[["y", "z"]]], axis=1)
     gd = R.given_data_indices(X, ["y", "z"], "rbd_fast", seed=1, num_resamples=20, sources=srcs, group_by="source")
     gg = R.given_data_indices(X, "y", "rbd_fast", seed=1, num_resamples=20, sources=srcs, group_by="group")
-    bounds = [{"source": "offset_model", "metric": "y", "bound": R.stm_bound(np.eye(3) * 100.0, 1e-6)}]
-    table = R.ranking_table(oat=oat, given_data=[gd, gg], bounds=bounds, sources=srcs)
+    table = R.ranking_table(oat=oat, given_data=[gd, gg], sources=srcs)
     assert list(table.columns) == R.RANKING_COLUMNS
-    assert set(table["method"]) == {"oat", "rbd_fast", "stm_bound"}
+    assert set(table["method"]) == {"oat", "rbd_fast"}
     # one oat row per source and metric, effect = signed largest effect; rank by |effect|
     oy = table[(table.method == "oat") & (table.metric == "y")].set_index("source")
     assert sorted(oy.index) == ["a", "b", "c", "offset_model"]
@@ -320,12 +299,10 @@ def test_ranking_table_and_files(tmp_path):
     assert oy.at["b", "group"] == "velocity"
     assert list(oy.sort_values("rank").index) == ["a", "c", "b", "offset_model"]  # |9|, |6|, |4.5|, 0.75
     for (_m, _meth), grp in table.groupby(["metric", "method"]):
-        score = grp["effect"].abs() if _meth in ("oat", "stm_bound") else grp["index"]
+        score = grp["effect"].abs() if _meth == "oat" else grp["index"]
         assert (score.rank(ascending=False, method="min", na_option="bottom").astype(int) == grp["rank"]).all()
     grp_rows = table[table.source == R.ALL_SOURCES]
     assert set(grp_rows["group"]) >= {"position", "velocity", "timing"}
-    b = table[table.method == "stm_bound"].iloc[0]
-    assert b["interval"].endswith("(bound)") and b["effect"] == pytest.approx(1e-4)
     ok = table[table.method == "rbd_fast"]
     assert ok["interval"].str.match(r"^\[.*, .*\]$").all()
     pq_path, csv_path = R.write_ranking(table, tmp_path / "rank", metadata={"base_seed": BASE_SEED})

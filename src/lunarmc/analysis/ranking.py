@@ -1,4 +1,4 @@
-"""Error-source ranking: one-at-a-time effects, Sobol' indices, given-data indices, bounds.
+"""Error-source ranking: one-at-a-time effects, Sobol' indices, given-data indices.
 
 Methods (each gives rows of the tidy ranking table, :func:`ranking_table`):
 
@@ -18,10 +18,6 @@ Methods (each gives rows of the tidy ranking table, :func:`ranking_table`):
     bootstrap of that paper, and
     RBD-FAST first-order indices (``SALib.analyze.rbd_fast``; Tarantola et al. 2006,
     Plischke 2010, bias correction Tissot & Prieur 2012).
-``stm_bound`` (:func:`stm_bound`)
-    for minor effects below the integrator's noise floor: a linearised *bound* on the
-    effect (the state transition matrix applied to the integrated perturbing
-    acceleration), not a measured effect; its ``interval`` reads ``<= value (bound)``.
 
 Names: input columns are ``<source>.<dim>`` (vector sources) or ``<source>`` (scalar
 sources, mismatch switches); a source belongs to the ranking group
@@ -72,7 +68,7 @@ from lunarmc.tables import write_table
 
 __all__ = [
     "RANKING_COLUMNS", "OAT_COLUMNS", "SOBOL_COLUMNS", "GIVEN_DATA_COLUMNS", "METHODS",
-    "column_sources", "one_at_a_time", "plischke_delta", "delta_classes", "sobol_indices", "given_data_indices", "stm_bound",
+    "column_sources", "one_at_a_time", "plischke_delta", "delta_classes", "sobol_indices", "given_data_indices",
     "ranking_table", "write_ranking",
 ]
 
@@ -89,7 +85,7 @@ SOBOL_COLUMNS = ["name", "metric", "S1", "S1_conf", "S1_lower", "S1_upper", "ST"
 GIVEN_DATA_COLUMNS = ["name", "metric", "method", "index", "conf", "index_lower", "index_upper", "n",
                       "n_dropped", "members", "note"]
 #: Method labels of the ranking table.
-METHODS = ("oat", "sobol_S1", "sobol_ST", "delta", "rbd_fast", "stm_bound")
+METHODS = ("oat", "sobol_S1", "sobol_ST", "delta", "rbd_fast")
 #: Group marker in the ``source`` column of rows that rank a whole group.
 ALL_SOURCES = "*"
 
@@ -683,74 +679,6 @@ def given_data_indices(X_df: pd.DataFrame, y, method: str = "delta", seed: int |
     return df
 
 
-# ============================================================================ bound
-def stm_bound(phi_rv, delta_a_integrated) -> float:
-    """Linearised upper bound of a small perturbation's effect on the final state.
-
-    A perturbing acceleration ``da(t)`` changes the final state, to first order, by
-    ``dx(t_f) = int Phi_xv(t_f, t) da(t) dt`` with ``Phi_xv`` the block of the state
-    transition matrix mapping a velocity change at ``t`` to the final state. By the triangle
-    inequality, over segments ``k`` of the trajectory,
-
-        ``|dx(t_f)| <= sum_k  max_{t in k} ||Phi_xv(t_f, t)||_2 * int_k |da(t)| dt``,
-
-    which is what this returns with ``||Phi_k||_2`` (largest singular value) of the block
-    given for segment ``k``: exact as a bound when that block is the segment's worst case,
-    a linearised estimate of the bound when it is sampled (e.g. at the segment's start).
-    Use it for minor effects (relativity, solid tide, exosphere drag, Jupiter, SRP) whose
-    effect is below the integrator's noise floor; :func:`ranking_table` labels it method
-    ``stm_bound`` with interval ``<= value (bound)``, never as a measured effect.
-
-    Parameters
-    ----------
-    phi_rv : array_like, shape (m, 3) or (k, m, 3)
-        STM block(s) d(final state)/d(velocity at t): ``m = 3`` for the final position
-        (s; result in m) or ``m = 6`` for position and velocity (mixed units; prefer separate
-        3x3 blocks). One block is used for every segment.
-    delta_a_integrated : float or array_like, shape (3,), (k,) or (k, 3)
-        Integral of the perturbing acceleration over each segment, m/s: a magnitude
-        ``int |da| dt`` (scalar or ``(k,)``) or a vector ``int da dt`` (``(3,)`` or
-        ``(k, 3)``; its norm is used, which bounds the effect only if ``da`` keeps its
-        direction over the segment; pass magnitudes otherwise).
-
-    Returns
-    -------
-    float
-        The bound, in the unit of ``phi_rv`` times m/s (m for a position block).
-
-    Raises
-    ------
-    ValueError
-        for inconsistent shapes, negative magnitudes or non-finite values.
-    """
-    phi = np.asarray(phi_rv, dtype=float)
-    if phi.ndim == 2:
-        phi = phi[None]
-    if phi.ndim != 3 or phi.shape[2] != 3:
-        raise ValueError(f"stm_bound: phi_rv must have shape (m, 3) or (k, m, 3), got {np.shape(phi_rv)}")
-    dv = np.asarray(delta_a_integrated, dtype=float)
-    k = phi.shape[0]
-    if dv.ndim == 0:
-        mags = dv[None]
-    elif dv.ndim == 1 and dv.shape[0] == 3 and k == 1:
-        mags = np.array([np.linalg.norm(dv)])
-    elif dv.ndim == 1:
-        mags = dv
-    elif dv.ndim == 2 and dv.shape[1] == 3:
-        mags = np.linalg.norm(dv, axis=1)
-    else:
-        raise ValueError(f"stm_bound: delta_a_integrated has unsupported shape {dv.shape}")
-    if not (np.all(np.isfinite(phi)) and np.all(np.isfinite(mags))):
-        raise ValueError("stm_bound: inputs must be finite")
-    if np.any(mags < 0):
-        raise ValueError("stm_bound: integrated acceleration magnitudes must be >= 0")
-    if k != 1 and mags.size != k:
-        raise ValueError(f"stm_bound: {k} STM blocks but {mags.size} integrated accelerations")
-    norms = np.linalg.norm(phi, ord=2, axis=(1, 2))
-    norms = np.broadcast_to(norms, mags.shape) if k == 1 else norms
-    return float(np.sum(norms * mags))
-
-
 # ============================================================================ table
 def _oat_rows(oat: pd.DataFrame, level: str, sources) -> list[dict]:
     if level not in ("column", "source", "group"):
@@ -773,8 +701,7 @@ def _oat_rows(oat: pd.DataFrame, level: str, sources) -> list[dict]:
 
 
 def ranking_table(oat: pd.DataFrame | None = None, sobol: pd.DataFrame | None = None,
-                  given_data: pd.DataFrame | Sequence[pd.DataFrame] | None = None,
-                  bounds: pd.DataFrame | Sequence[Mapping] | None = None, sources=None,
+                  given_data: pd.DataFrame | Sequence[pd.DataFrame] | None = None, sources=None,
                   level: str = "source", metric_units: Mapping[str, str] | None = None) -> pd.DataFrame:
     """One tidy ranking table from every method.
 
@@ -788,10 +715,6 @@ def ranking_table(oat: pd.DataFrame | None = None, sobol: pd.DataFrame | None = 
         :func:`sobol_indices` output; rows ``sobol_S1`` and ``sobol_ST``.
     given_data : pandas.DataFrame or sequence of them, optional
         :func:`given_data_indices` outputs; method ``delta`` / ``rbd_fast``.
-    bounds : pandas.DataFrame or sequence of mappings, optional
-        Linearised bounds with keys ``source``, ``metric``, ``bound`` (metric unit, e.g.
-        from :func:`stm_bound`) and optionally ``group``; method ``stm_bound``, ``effect`` =
-        the bound, interval ``<= value (bound)``.
     sources : sequence of ErrorSource or mappings, optional
         Maps index names (source, column or group, in that priority) to ``source`` and
         ``group``; a group-level row has ``source`` ``"*"``. Without sources: source =
@@ -807,8 +730,8 @@ def ranking_table(oat: pd.DataFrame | None = None, sobol: pd.DataFrame | None = 
     pandas.DataFrame
         Columns :data:`RANKING_COLUMNS`: ``effect`` in the metric's unit (NaN for index
         methods), ``index`` with ``index_lower``/``index_upper`` (dimensionless; NaN for
-        ``oat`` and ``stm_bound``), ``interval`` as text, ``rank`` within (metric, method):
-        1 = most important, by ``|effect|`` for ``oat``/``stm_bound`` and by ``index``
+        ``oat``), ``interval`` as text, ``rank`` within (metric, method):
+        1 = most important, by ``|effect|`` for ``oat`` and by ``index``
         otherwise, ties sharing the smaller rank, NaN last. Sorted by metric, method, rank.
         ``df.attrs``: ``metric_units``, ``notes`` (the notes of the index rows).
     """
@@ -845,27 +768,11 @@ def ranking_table(oat: pd.DataFrame | None = None, sobol: pd.DataFrame | None = 
                              "interval": _fmt_interval(lo, hi), "method": r.method})
                 if r.note:
                     notes.append(f"{r.method} {r.metric} {r.name}: {r.note}")
-    if bounds is not None:
-        bdf = bounds if isinstance(bounds, pd.DataFrame) else pd.DataFrame(list(bounds))
-        for key in ("source", "metric", "bound"):
-            if len(bdf) and key not in bdf.columns:
-                raise ValueError(f"ranking_table: bounds lack the key {key!r}")
-        if len(bdf):
-            srcs = _as_sources(sources)
-            gmap = {s.name: s.group for s in srcs} if srcs is not None else {}
-        for r in bdf.to_dict("records"):
-            b = float(r["bound"])
-            if not (b >= 0.0):
-                raise ValueError(f"ranking_table: bound of {r['source']!r} on {r['metric']!r} must be >= 0, got {b}")
-            grp = r.get("group") or gmap.get(r["source"], r["source"])
-            rows.append({"source": r["source"], "group": grp, "metric": r["metric"], "effect": b, "index": NAN,
-                         "index_lower": NAN, "index_upper": NAN, "interval": f"<= {b:.4g} (bound)",
-                         "method": "stm_bound"})
     df = pd.DataFrame(rows, columns=[c for c in RANKING_COLUMNS if c != "rank"])
     if df.empty:
         df["rank"] = pd.Series(dtype="int64")
     else:
-        score = np.where(df["method"].isin(["oat", "stm_bound"]), df["effect"].abs(), df["index"])
+        score = np.where(df["method"] == "oat", df["effect"].abs(), df["index"])
         df["_score"] = score
         df["rank"] = df.groupby(["metric", "method"])["_score"].transform(_rank).astype("int64")
         order = {m: i for i, m in enumerate(METHODS)}
@@ -910,13 +817,13 @@ def write_ranking(df: pd.DataFrame, out_dir: str | os.PathLike, metric_units: Ma
         "source": "error source (input column at column level, '*' = the whole group)",
         "group": "ranking group of the source",
         "metric": "outcome metric",
-        "effect": "oat: signed largest one-at-a-time effect; stm_bound: linearised upper bound",
+        "effect": "oat: signed largest one-at-a-time effect",
         "index": "sensitivity index of the method (dimensionless)",
         "index_lower": "lower end of the bootstrap confidence interval",
         "index_upper": "upper end of the bootstrap confidence interval",
-        "interval": "interval as text ('<= x (bound)' for bounds)",
+        "interval": "interval as text",
         "rank": "rank within (metric, method), 1 = most important",
-        "method": "oat, sobol_S1, sobol_ST, delta, rbd_fast or stm_bound",
+        "method": "oat, sobol_S1, sobol_ST, delta or rbd_fast",
     }
     meta = {"metric_units": mu, "ranking_notes": list(df.attrs.get("notes", [])), **dict(metadata or {})}
     pq_path = write_table(df.reset_index(drop=True), out / "ranking.parquet", units=units, metadata=meta,

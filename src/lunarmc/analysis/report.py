@@ -68,7 +68,7 @@ SECTIONS = ("Scenario and configuration", "Nominal results", "Monte Carlo statis
 #: Figure kinds; each has its own sub-folder of ``fig_dir`` and caption ``report_<kind>.rst``.
 FIGURE_KINDS = ("landing", "aim", "histograms", "ranking", "navigation")
 #: Preferred ranking methods for the one-line "top of the ranking" per mission and metric.
-TOP_METHODS = ("sobol_ST", "sobol_S1", "delta", "rbd_fast", "oat", "stm_bound")
+TOP_METHODS = ("sobol_ST", "sobol_S1", "delta", "rbd_fast", "oat")
 #: Samplers whose runs are a random sample of the dispersions (dispersion figures drawn).
 SAMPLE_SAMPLERS = ("random", "lhs", "sobol")
 #: Maximum number of epochs of the ensemble NEES/NIS test.
@@ -1130,7 +1130,8 @@ def _section_ranking(doc: _Doc, results_dir: Path, data: list[_ScenarioData]):
         doc.p("Top sources per metric and method (rank 1 = most important): one-at-a-time effects (`oat`, change of "
               "the metric from nominal at +/- k sigma or with the mismatch switched on, in the metric's unit), "
               "Sobol' indices (`sobol_S1`, `sobol_ST`, bootstrap intervals), given-data indices (`delta`, "
-              "`rbd_fast`) and linearised bounds (`stm_bound`).")
+              "`rbd_fast`) and the force-model ranking by omission (`omission_open_loop`, `omission_closed_loop`, "
+              "below).")
         rows = []
         keys = ["mission", "scenario", "metric", "method"]
         for key, g in r.groupby(keys, sort=False):
@@ -1152,7 +1153,7 @@ def _section_ranking(doc: _Doc, results_dir: Path, data: list[_ScenarioData]):
                         _rank_cell(t, units.get((t.get("scenario"), metric), "")).split(" (", 1)[-1].rstrip(")")])
         if top:
             doc.p("Top of the ranking per mission and metric (first-ranked source of the preferred method: total "
-                  "Sobol' index, else delta, RBD-FAST, one-at-a-time, bound):")
+                  "Sobol' index, else delta, RBD-FAST, one-at-a-time):")
             doc.table(["mission", "metric", "top source", "group", "method", "value"], top,
                       csv_name="ranking_summary.csv", caption="top of the ranking per mission and metric")
         missions = set(r["mission"]) if "mission" in r else set()
@@ -1305,9 +1306,8 @@ def _rank_cell(t: Mapping, unit: str) -> str:
     idx = t.get("index")
     if _isnum(idx) and math.isfinite(float(idx)):
         return f"{t['source']} ({_ci(idx, t.get('index_lower'), t.get('index_upper'), 3)})"
+    unit = unit or (t.get("unit") if isinstance(t.get("unit"), str) else "")
     eff = f"{_fmt(t.get('effect'), 3)} {unit}".strip()
-    if t.get("method") == "stm_bound":
-        return f"{t['source']} (<= {eff}, linearised bound)"
     return f"{t['source']} ({eff})"
 
 
