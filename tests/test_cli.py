@@ -77,3 +77,18 @@ def test_help_lists_subcommands():
     assert res.returncode == 0
     for name in ("propagate", "verify", "config"):
         assert name in res.stdout
+
+
+def test_omission_bad_input_exits_2(tmp_path):
+    """The force-model ranking: a bad setting and a missing omission table are one-line errors
+    naming the field / the file (exit 2)."""
+    res = run_cli("omission", "--config", DEFAULT, "--set", "omission.refinement=1", "--mission", "descent",
+                  "--out", str(tmp_path))
+    assert res.returncode == 2 and "omission.refinement" in res.stderr
+    missing = tmp_path / "omission_descent.parquet"
+    res = run_cli("rank", "--config", DEFAULT, "--set", "montecarlo.scenarios=[]", "--mc-dir", str(tmp_path),
+                  "--omission", str(missing), "--out", str(tmp_path / "rank"))
+    assert res.returncode == 2 and str(missing) in res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1
+

@@ -44,6 +44,8 @@ def test_toy_study_dag_scatters_chunks(tmp_path):
     # 3 + 3 + 3 + 2 chunk jobs (scenario chunks override the default count)
     assert re.search(r"^mc_chunk\s+11$", res.stdout, re.M), res.stdout[-2000:]
     assert re.search(r"^mc_gather\s+4$", res.stdout, re.M)
+    # the force-model ranking by omission of the rendezvous (omission.missions of the toy study)
+    assert re.search(r"^omission\s+1$", res.stdout, re.M), res.stdout[-2000:]
 
 
 def test_lint_has_only_the_documented_finding():
@@ -71,6 +73,13 @@ def test_toy_study_end_to_end_with_snakemake_report(tmp_path):
     text = md.read_text()
     for section in ("Statistics", "Ranking", "Provenance"):
         assert section.lower() in text.lower(), section
+    # the omission rows reach ranking.csv and the report's force-model table
+    import pandas as pd
+
+    rank = pd.read_csv(work / "results" / "toy" / "ranking" / "ranking.csv")
+    om_rows = rank[rank["method"].isin(["omission_open_loop", "omission_closed_loop"])]
+    assert set(om_rows["mission"]) == {"rendezvous"} and len(om_rows["source"].unique()) == 10
+    assert "### Force-model ranking by omission" in text and "force_model_rendezvous.svg" in text
     html = work / "results" / "toy" / "report.html"
     res = subprocess.run(base + ["--configfile", toy, "--report", str(html)], capture_output=True, text=True, env=env)
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-4000:]
@@ -89,8 +98,11 @@ def test_toy_study_end_to_end_with_snakemake_report(tmp_path):
 
     doc = yaml.safe_load(Path(toy).read_text())
     assert planned(doc) == {}  # nothing to do for the unchanged config
-    other = dict(doc, rendezvous={"windows": {"elevation_mask_deg": 7.5}})  # a section no toy job reads
+    other = dict(doc, descent={"site": {"lat_deg": 44.0}})  # a section no toy job reads
     assert set(planned(other)) == {"resolved_config", "rank", "report_md", "all"}
+    other = dict(doc, rendezvous={"windows": {"elevation_mask_deg": 7.5}})  # read by the rendezvous omission
+    assert planned(other) == {"resolved_config": 1, "group_config": 1, "omission": 1, "rank": 1, "report_md": 1,
+                              "all": 1}
     scs = [dict(s) for s in doc["montecarlo"]["scenarios"]]
     scs[3]["runs"] = 40  # linear_mc only
     jobs = planned(dict(doc, montecarlo=dict(doc["montecarlo"], scenarios=scs)))

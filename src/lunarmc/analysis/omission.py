@@ -36,7 +36,6 @@ FILE...`` appends those rows to ``ranking.csv`` (:func:`lunarmc.analysis.study.f
 from __future__ import annotations
 
 import copy
-import math
 from pathlib import Path
 from typing import Mapping
 
@@ -257,13 +256,25 @@ def write_omission(df: pd.DataFrame, path, cfg: Mapping | None = None, extra: Ma
 
 
 def read_omission(path) -> pd.DataFrame:
-    """An omission table written by :func:`write_omission` (columns checked)."""
-    from lunarmc import tables
+    """An omission table written by :func:`write_omission`.
 
-    df, _ = tables.read_table(Path(path))
+    Raises
+    ------
+    FileNotFoundError
+        naming the file if it does not exist.
+    InputError
+        if the file is not an omission table (names the missing columns).
+    """
+    from lunarmc import tables
+    from lunarmc.errors import InputError
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"omission table not found: {p} (written by `lunarmc omission`)")
+    df, _ = tables.read_table(p)
     missing = [c for c in COLUMNS if c not in df.columns]
     if missing:
-        raise ValueError(f"{path}: not an omission table (missing columns {missing})")
+        raise InputError(f"{p}: not an omission table (missing columns {', '.join(missing)})")
     return df[COLUMNS]
 
 
@@ -285,8 +296,3 @@ def run_omission(cfg: Mapping, mission: str, out_dir) -> pd.DataFrame:
     info = dict(info, wall_s=time.perf_counter() - t_start)
     write_omission(df, out / f"omission_{mission}.parquet", cfg, {"omission": info})
     return df
-
-
-def finite_or_nan(x) -> float:
-    x = float(x)
-    return x if math.isfinite(x) else NAN
