@@ -43,7 +43,7 @@ rule rank:
         figures=directory(f"{RESULTS}/ranking/figures"),
     params:
         cli=LUNARMC,
-        mc=f"{MC}",
+        mc=lambda wc: MC,  # (a callable: the folder holding the runs tables, with or without scenarios)
         out=lambda wc, output: os.path.dirname(output[0]),
     log:
         f"{LOGS}/rank.log",
