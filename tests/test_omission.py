@@ -16,12 +16,24 @@ third of degree 50's).
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from lunarmc.analysis import omission as om
 from lunarmc.config import load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+#: the real data files beside the project (as tests/test_gravity_io.py finds them)
+DATA = Path(os.environ.get("LUNARMC_DATA_DIR", ROOT.parent / "shared" / "data"))
+
+
+def _cfg(*overrides):
+    """``config/default.yaml`` reading its gravity files from :data:`DATA`, with overrides."""
+    return load_config(ROOT / "config" / "default.yaml", [f"paths.data_dir={DATA}", *overrides])
+
 
 BODIES = {"third_body_earth": ("earth", "gm_earth_m3ps2"), "third_body_sun": ("sun", "gm_sun_m3ps2"),
           "third_body_jupiter": ("jupiter", "gm_jupiter_m3ps2")}
@@ -56,17 +68,12 @@ def descent():
     from lunarmc.descent import montecarlo as dmc
     from lunarmc.descent import omission as dom
 
-    cfg = load_config(_root() / "config" / "default.yaml")
+    cfg = _cfg()
+    assert (DATA / "LP165P.cof").is_file(), f"the tests need the real gravity field LP165P.cof in {DATA}"
     ctx = dmc.prepare_context(cfg, "perfect", terrain=_small_terrain())
     flight = dom.reference_flight(ctx)
     yield {"cfg": cfg, "ctx": ctx, "flight": flight}
     dmc.clear_cache()
-
-
-def _root():
-    from pathlib import Path
-
-    return Path(__file__).resolve().parents[1]
 
 
 def test_descent_replay_reproduces_the_flight(descent):
@@ -187,7 +194,7 @@ def test_descent_closed_loop_is_zero_for_terms_the_onboard_model_has(descent):
     from lunarmc.descent import montecarlo as dmc
     from lunarmc.descent import omission as dom
 
-    cfg = load_config(_root() / "config" / "default.yaml", ["forces.onboard.sun=true"])
+    cfg = _cfg("forces.onboard.sun=true")
     ctx = dmc.prepare_context(cfg, "perfect", terrain=descent["ctx"].setup.terrain)
     rows, info = dom.closed_loop(ctx, 10, sources=("third_body_earth", "third_body_sun", "solid_tide"),
                                  reuse_identical=False)
@@ -207,7 +214,7 @@ def rendezvous():
     from lunarmc.rendezvous import montecarlo as rmc
     from lunarmc.rendezvous import omission as rom
 
-    cfg = load_config(_root() / "config" / "default.yaml", ["gravity.truth.degree=20", "omission.rendezvous_step_s=10"])
+    cfg = _cfg("gravity.truth.degree=20", "omission.rendezvous_step_s=10")
     srcs = rmc.sources(cfg)
     ctx = rmc.prepare_context(cfg, "filter", srcs)
     flight = rom.reference_flight(ctx, srcs=srcs, step_s=10.0)
@@ -231,6 +238,26 @@ def test_rendezvous_replay_reproduces_the_monte_carlo_run(rendezvous):
     assert abs(np.linalg.norm(miss) - m["aim_miss_m"]) < 2.0
     # the replayed burns deliver the flown mass
     assert y[-1, 6] == pytest.approx(fl.burns[-1]["mass_end_kg"], abs=1e-6)
+
+
+def test_rendezvous_impulsive_truth_replay(rendezvous):
+    """With impulsive truth burns (rendezvous.finite.monte_carlo false) the reference is cut at
+    the executed impulses; the replay reaches the Monte Carlo run's aim point (within 2 m, as
+    above) and the open-loop rows come out for every source."""
+    from lunarmc.rendezvous import montecarlo as rmc
+    from lunarmc.rendezvous import omission as rom
+    from lunarmc.rendezvous.trajectory import rtn_rows
+
+    cfg = _cfg("gravity.truth.degree=20", "rendezvous.finite.monte_carlo=false")
+    srcs = rmc.sources(cfg)
+    ctx = rmc.prepare_context(cfg, "perfect", srcs)
+    fl = rom.reference_flight(ctx, srcs=srcs, step_s=10.0)
+    assert not fl.burns and np.count_nonzero(np.any(fl.dv != 0.0, axis=1)) == 4 and not np.any(fl.thrust)
+    y, _ = rom.replay(fl)
+    miss = rtn_rows(fl.x_aim) @ (y[-1, :3] - fl.x_aim[:3])
+    assert abs(np.linalg.norm(miss) - fl.result["metrics"]["aim_miss_m"]) < 2.0
+    rows, _ = rom.open_loop(ctx, fl, 10, sources=("third_body_sun",))
+    assert {r["source"] for r in rows} == {"third_body_sun", "integrator_step", "guidance_cycle"}
 
 
 @pytest.mark.parametrize("body", list(BODIES))
@@ -281,7 +308,7 @@ def test_rendezvous_closed_loop_is_zero_for_terms_the_onboard_model_has(rendezvo
 
     from lunarmc.rendezvous import montecarlo as rmc
 
-    cfg = load_config(_root() / "config" / "default.yaml", ["gravity.truth.degree=20", "forces.onboard.sun=true"])
+    cfg = _cfg("gravity.truth.degree=20", "forces.onboard.sun=true")
     ctx = rmc.prepare_context(cfg, "filter", rendezvous["srcs"])
     rows, info = rom.closed_loop(cfg, ctx, 10, h_max_s=30.0, sources=("third_body_earth", "third_body_sun",
                                                                       "solid_tide"), reuse_identical=False)
@@ -295,7 +322,7 @@ def test_rendezvous_closed_loop_is_zero_for_terms_the_onboard_model_has(rendezvo
 
 # ============================================================================== table
 def test_config_transforms():
-    cfg = load_config(_root() / "config" / "default.yaml")
+    cfg = _cfg()
     assert om.in_model(cfg, "truth", "solid_tide") and not om.in_model(cfg, "onboard", "solid_tide")
     assert om.in_model(cfg, "onboard", "third_body_earth")
     assert om.in_model(cfg, "truth", "gravity_field_truncation")
