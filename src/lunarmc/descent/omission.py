@@ -317,12 +317,7 @@ def _numerical_rows(flight: Flight, refinement: int) -> list[dict]:
     ib_r = ib * R
     res = {}
     for name, (tau, thrust, mdot) in (("zoh", zoh), ("lin", lin)):
-        n = thrust.shape[0]
-        y = np.empty((n + 1, 7))
-        d = np.empty((n + 1, 6))
-        kr.replay_pair(flight.t0, tau, thrust, mdot, np.ones(n, dtype=np.int64), np.zeros((n, 3)),
-                       np.ascontiguousarray(flight.states[0]), np.zeros(6), flight.fa, flight.work, flight.fa,
-                       np.empty_like(flight.work), y, d)
+        y, d = replay(flight, tau=tau, thrust=thrust, mdot=mdot)
         res[name] = (y, _touchdown(flight, tau, thrust, mdot, 1, y, d, None, None))
     (yz, tz), (yl, tl) = res["zoh"], res["lin"]
     eff = {"touchdown_shift_m": _shift(flight, tl, tz),
