@@ -66,6 +66,7 @@ import numpy as np
 
 from lunarmc.core._jit import njit
 from lunarmc.core import descent as _kd
+from lunarmc.core import replay as _kr
 from lunarmc.core.descent import (G_E, G_N, G_SITE, G_U, G_W, mci_to_pa_pos, pa_to_mci_dir)
 from lunarmc.core.forces import accel_mci, accel_mci_grad
 from lunarmc.core.integrators import rk4_combine, rk4_stage
@@ -173,7 +174,8 @@ N_CYC = 5
 
 @njit
 def filter_cycle(phase, t, xf, y, est, gp, gs, cmd, scratch, tp, noise, applied, rec, krow, rec_now, tel,
-                 off, fa, work, yn, acc, w, dv, dr, fa_on, work_on, qp, x_next, phi, Q, status_ok, iout, gt=None):
+                 off, fa, work, yn, acc, w, dv, dr, fa_on, work_on, qp, x_next, phi, Q, status_ok, iout, gt=None,
+                 n_sub=1, sub_tmp=None):
     """One guidance cycle of the filter loop up to the filter's prediction, in one call.
 
     The same operations, in the same order, as the Python loop of
@@ -203,6 +205,12 @@ def filter_cycle(phase, t, xf, y, est, gp, gs, cmd, scratch, tp, noise, applied,
         The run has not failed yet (a guidance failure then stops the cycle).
     iout : int64[N_CYC]
         Integer outputs (``C_*``).
+    gt : GravityTable, optional
+        Tabulated truth SH field for the truth step (:mod:`lunarmc.core.gravity_table`).
+    n_sub, sub_tmp : int, float64[7], optional
+        RK4 sub-steps of the truth per step (1: :func:`~lunarmc.core.descent.advance`; more:
+        :func:`lunarmc.core.replay.advance_substeps` on the exact field, ``sub_tmp`` its
+        scratch; the omission ranking's finer truth).
 
     Returns
     -------
@@ -229,7 +237,13 @@ def filter_cycle(phase, t, xf, y, est, gp, gs, cmd, scratch, tp, noise, applied,
         iout[C_RECORDED] = 1
     for i in range(6):
         off[i] = est[i] - y[i]
-    dtt, hit = _kd.advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn, gt)
+    if sub_tmp is None:     # (pruned by numba when omitted: the Monte Carlo path)
+        dtt, hit = _kd.advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn, gt)
+    elif n_sub == 1:
+        dtt, hit = _kd.advance(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn, gt)
+    else:
+        dtt, hit = _kr.advance_substeps(phase, kind, t, y, dt, applied, mdot, off, fa, work, gp, gs, yn, n_sub,
+                                        sub_tmp)
     for i in range(7):
         y[i] = yn[i]
     iout[C_STEPPED] = 1

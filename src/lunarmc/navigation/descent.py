@@ -373,7 +373,7 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
                       sensor_errors: dict | None = None, rng: np.random.Generator = None,
                       record=True, record_every=None, force_arrays=None, *,
                       filter_cfg: FilterConfig | None = None, x0_estimate=None, observer=None,
-                      gravity_table=None):
+                      gravity_table=None, truth_substeps: int = 1):
     """Fly one closed-loop descent with the onboard EKF in the loop.
 
     Parameters
@@ -413,6 +413,10 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
     gravity_table : GravityTable, optional, keyword-only
         Tabulated truth SH field (:mod:`lunarmc.core.gravity_table`, for ``force_arrays``'s
         field); None (default): the exact sum.
+    truth_substeps : int, keyword-only
+        RK4 sub-steps of the truth per guidance step (1: one step, as the Monte Carlo flies;
+        more: the omission ranking's 10x finer truth, :func:`lunarmc.core.replay.advance_substeps`,
+        on the exact field: ``gravity_table`` is then not used).
 
     Returns
     -------
@@ -429,6 +433,9 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
 
     fc = filter_cfg if filter_cfg is not None else filter_config(setup.cfg)
     sc = fc.sensors
+    n_sub = int(truth_substeps)
+    if n_sub < 1:
+        raise InputError(f"simulate_filtered.truth_substeps: expected an integer >= 1, got {truth_substeps!r}")
     err = sensor_errors if isinstance(sensor_errors, SensorErrors) else SensorErrors.from_mapping(sensor_errors)
     if rng is None:
         rng = np.random.default_rng(0)
@@ -519,6 +526,7 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
     cmd = np.empty(4)
     applied = np.zeros(6)
     scratch = np.zeros(kd.N_SCRATCH)
+    sub_tmp = np.empty(7)
     NW = 16
     block = rng.standard_normal((512, NW))
     kw = 0
@@ -570,7 +578,7 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
     acc = np.array([float(err.accel_scale), *np.asarray(err.accel_bias_mps2, dtype=np.float64).reshape(3),
                     float(q_true)])
     iout = np.zeros(kn.N_CYC, dtype=np.int64)
-    gt_args = () if gravity_table is None else (gravity_table,)
+    gt_args = () if gravity_table is None or n_sub > 1 else (gravity_table,)
     while True:
         if kw >= block.shape[0]:
             block = rng.standard_normal((512, NW))
@@ -581,7 +589,8 @@ def simulate_filtered(setup, x0=None, t0_tdb_s=None, engine_errors=None, thrust_
         dt, mdot, dtt, m0 = kn.filter_cycle(phase, t, kf.x, y, est, gp, gs, cmd, scratch, tp, tn[kcyc % nthr],
                                             applied, rec, krow, force_rec or nstep % rec_every == 0, tel, off,
                                             fa, work, yn, acc, w, dv, dr, ctx.fa_on, ctx.work_on, qp, kf.x_next,
-                                            phi, Q, status == kd.ST_OK, iout, *gt_args)
+                                            phi, Q, status == kd.ST_OK, iout, *gt_args,
+                                            **({} if n_sub == 1 else {"n_sub": n_sub, "sub_tmp": sub_tmp}))
         gst = int(iout[kn.C_GST])
         if phase == kd.PH_BRAKING and gs[kd.GS_NPC_RES] > npc_maxres and gs[kd.GS_NPC_MODE] != 3.0:
             npc_maxres = gs[kd.GS_NPC_RES]
